@@ -28,6 +28,13 @@ def non_negative_int(text: str) -> int:
     return value
 
 
+def non_negative_float(text: str) -> float:
+    value = float(text)
+    if not value >= 0:
+        raise argparse.ArgumentTypeError(f"must be a number >= 0, got {text}")
+    return value
+
+
 def positive_int(text: str) -> int:
     value = int(text)
     if value < 1:
@@ -182,14 +189,19 @@ def cmd_train(args: argparse.Namespace) -> None:
         "simple-unet": PolicyConfig.simple_unet,
         "dp3-unet": PolicyConfig.dp3_unet,
     }
-    policy_config = presets[args.denoiser]()
-    train_config = TrainConfig(
-        epochs=args.epochs,
-        max_steps=args.max_steps or None,
-        batch_size=args.batch_size,
-        seed=args.seed,
-        device=args.device,
-    )
+    try:
+        policy_config = presets[args.denoiser](encoder_points=args.encoder_points)
+        train_config = TrainConfig(
+            epochs=args.epochs,
+            max_steps=args.max_steps or None,
+            batch_size=args.batch_size,
+            seed=args.seed,
+            device=args.device,
+            yaw_augment_deg=args.yaw_aug,
+            shift_augment=args.shift_aug,
+        )
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
     out.mkdir(parents=True, exist_ok=True)
     _, history = train_policy(
         data["point_cloud"],
@@ -281,10 +293,32 @@ def build_parser() -> argparse.ArgumentParser:
     )
     train.add_argument("--batch-size", type=positive_int, default=16)
     train.add_argument(
+        "--encoder-points",
+        type=positive_int,
+        default=512,
+        help="points the encoder pools over, a random subset of the 2048 in each cloud (default 512; "
+        "2048: the paper's setting, about 2.5x slower)",
+    )
+    train.add_argument(
         "--denoiser",
         choices=["mlp", "simple-unet", "dp3-unet"],
         default="mlp",
         help="mlp: horizon-1 residual MLP (default, fast); simple-unet / dp3-unet: DP3's 1-D UNet, horizon 4",
+    )
+    train.add_argument(
+        "--yaw-aug",
+        type=non_negative_float,
+        default=0.0,
+        metavar="DEG",
+        help="planar scene augmentation: largest yaw (degrees, <= 90) the demonstrated scene is turned by "
+        "(default 0: off); for tasks whose orientation follows the objects' yaw",
+    )
+    train.add_argument(
+        "--shift-aug",
+        type=non_negative_float,
+        default=0.0,
+        metavar="M",
+        help="planar scene augmentation: largest shift (m, per axis) of the demonstrated scene (default 0)",
     )
     train.add_argument("--seed", type=non_negative_int, default=0)
     train.add_argument("--device", default="auto", help="auto (CUDA when present), cpu, cuda")

@@ -151,3 +151,15 @@ def test_cli_eval_writes_a_video_of_the_first_episode(tmp_path, capsys) -> None:
     assert main(["eval", "reach", "--episodes", "1", "--json", "--video", str(path)]) == 0
     steps = json.loads(capsys.readouterr().out)["per_episode"][0]["steps"]
     assert len(read_video(path)) == steps + 1  # the reset frame and one per step
+
+
+@pytest.mark.parametrize(
+    ("flags", "message"),
+    [(["--yaw-aug", "120"], "yaw_augment_deg"), (["--encoder-points", "4096"], "encoder_points")],
+)
+def test_cli_train_rejects_bad_settings_and_writes_nothing(tmp_path, capsys, flags, message) -> None:
+    dataset, _ = record_demonstrations("HITLD/Reach-v0", 1, tmp_path / "demo", seed=0, progress=False)
+    out = tmp_path / "policy"
+    assert main(["train", str(dataset), "--out", str(out), *flags]) == 2
+    assert message in capsys.readouterr().err
+    assert not out.exists()

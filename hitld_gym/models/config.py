@@ -139,6 +139,10 @@ class PolicyConfig(_JsonConfig):
             "num_inference_steps",
         ):
             positive(name)
+        if self.encoder_points > self.num_points:
+            raise ValueError(
+                f"PolicyConfig.encoder_points ({self.encoder_points}) must be <= num_points ({self.num_points})"
+            )
         if self.denoiser not in DENOISERS:
             raise ValueError(f"PolicyConfig.denoiser must be one of {DENOISERS}, got {self.denoiser!r}")
         if self.prediction_type not in PREDICTION_TYPES:
@@ -242,6 +246,11 @@ class TrainConfig(_JsonConfig):
     xyz_jitter: float = 0.002
     #: Std-dev of Gaussian noise added to the hand position in metres (robustness to nearby positions).
     state_jitter: float = 0.002
+    #: Planar scene augmentation (`PlanarAugment`): the largest yaw (degrees) and shift (m, per axis)
+    #: of the rigid motion drawn for each training sample; 0 turns each off. For tasks whose needed
+    #: orientation follows the objects' yaw, where one demonstration shows only one yaw.
+    yaw_augment_deg: float = 0.0
+    shift_augment: float = 0.0
     #: Run the forward pass under bfloat16 autocast (weights, optimiser and EMA stay float32): about 1.8x
     #: faster on CPUs with native bf16 (AVX512-BF16 / AMX) and on recent GPUs, slower where bf16 is
     #: emulated. None: on where the hardware has native bf16, off elsewhere.
@@ -271,6 +280,11 @@ class TrainConfig(_JsonConfig):
             raise ValueError(f"TrainConfig.train_points must be >= 1 or None, got {self.train_points}")
         if self.xyz_jitter < 0 or self.state_jitter < 0:
             raise ValueError("TrainConfig.xyz_jitter and state_jitter must be >= 0")
+        if not 0 <= self.yaw_augment_deg <= 90 or self.shift_augment < 0:
+            raise ValueError(
+                f"TrainConfig needs 0 <= yaw_augment_deg <= 90 and shift_augment >= 0, got "
+                f"{self.yaw_augment_deg}, {self.shift_augment}"
+            )
 
     def to_dict(self) -> dict[str, Any]:
         """Return a JSON-serialisable dict of every field."""

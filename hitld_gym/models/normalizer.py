@@ -78,10 +78,6 @@ class Normalizer:
         lim = self._limits[name]
         return x * lim.half_range + lim.center
 
-    def scale(self, name: str) -> torch.Tensor:
-        """Per-dimension factor from data units to normalised units (for noise given in data units)."""
-        return 1.0 / self._limits[name].half_range
-
     @staticmethod
     def normalize_rgb(rgb: torch.Tensor) -> torch.Tensor:
         """Colour in [0, 1] to [-1, 1]."""

@@ -8,7 +8,8 @@ minutes on a CPU:
   policy pools over at inference), which is also the main augmentation for a single demonstration;
 - each encoded observation is paired with several (noise, timestep) draws (`noise_draws`), so the
   expensive point encoder runs once per observation while the denoiser sees a large batch;
-- small Gaussian jitter of the point xyz and of the hand position.
+- small Gaussian jitter of the point xyz and of the hand position, and optionally a rigid planar
+  motion of the whole scene (`PlanarAugment`) for tasks whose orientation follows the objects' yaw.
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ from diffusers.optimization import get_cosine_schedule_with_warmup
 from torch import nn
 from tqdm.auto import tqdm
 
+from .augment import PlanarAugment
 from .config import PolicyConfig, TrainConfig
 from .normalizer import Normalizer
 from .policy import OrientationDiffusionPolicy, resolve_device
@@ -199,18 +201,19 @@ def _train(
 
     rot6d = euler_to_rot6d(ori).astype(np.float32)
     actions = action_sequences(rot6d, pcfg.horizon, episode)
-    normalizer = Normalizer.fit(rot6d, pos, pc[..., :3])
+    augment = PlanarAugment(
+        math.radians(tcfg.yaw_augment_deg), tcfg.shift_augment, tuple(pc[..., :2].reshape(-1, 2).mean(axis=0))
+    )
+    stats = augment.envelope(rot6d, pos, pc[..., :3]) if augment.active else (rot6d, pos, pc[..., :3])
+    normalizer = Normalizer.fit(*stats)
     policy = OrientationDiffusionPolicy(pcfg, normalizer).to(device)
     policy.train()
     net, scheduler = policy.net, policy.scheduler
 
-    # Everything is normalised once up front; a step only gathers, subsamples and jitters.
-    with torch.no_grad():
-        points = policy.normalize_points(torch.from_numpy(pc).to(device))
-        states = normalizer.normalize("state", torch.from_numpy(pos).to(device))
-        targets = normalizer.normalize("action", torch.from_numpy(actions).to(device))
-        xyz_sigma = tcfg.xyz_jitter * normalizer.scale("xyz")
-        state_sigma = tcfg.state_jitter * normalizer.scale("state")
+    # A step gathers raw frames, subsamples, moves and jitters them in metres, then normalises.
+    points = torch.from_numpy(pc).to(device)
+    states = torch.from_numpy(pos).to(device)
+    targets = torch.from_numpy(actions).to(device)
 
     train_points = tcfg.train_points or pcfg.encoder_points
     use_bf16 = native_bf16(device) if tcfg.autocast_bf16 is None else tcfg.autocast_bf16
@@ -264,16 +267,24 @@ def _train(
                 idx = order[first : first + batch].to(device)
                 b = idx.numel()
                 obs_points = policy.subsample_points(points[idx], train_points, gen)
-                obs_state = states[idx]
+                obs_state, clean = states[idx], targets[idx]
+                if augment.active:
+                    obs_points, obs_state, clean = augment.apply(
+                        *augment.sample(b, gen), obs_points, obs_state, clean
+                    )
                 if tcfg.xyz_jitter > 0:
-                    jitter = torch.randn((*obs_points.shape[:-1], 3), generator=gen).to(device) * xyz_sigma
+                    jitter = (
+                        torch.randn((*obs_points.shape[:-1], 3), generator=gen).to(device) * tcfg.xyz_jitter
+                    )
                     obs_points = torch.cat([obs_points[..., :3] + jitter, obs_points[..., 3:]], dim=-1)
                 if tcfg.state_jitter > 0:
                     obs_state = (
-                        obs_state + torch.randn(obs_state.shape, generator=gen).to(device) * state_sigma
+                        obs_state + torch.randn(obs_state.shape, generator=gen).to(device) * tcfg.state_jitter
                     )
+                obs_points = policy.normalize_points(obs_points)
+                obs_state = normalizer.normalize("state", obs_state)
+                clean = normalizer.normalize("action", clean).repeat_interleave(k, dim=0)
 
-                clean = targets[idx].repeat_interleave(k, dim=0)
                 noise = torch.randn(clean.shape, generator=gen).to(device)
                 timesteps = torch.randint(0, pcfg.num_train_timesteps, (b * k,), generator=gen).to(device)
                 noisy = scheduler.add_noise(clean, noise, timesteps)

@@ -1,0 +1,107 @@
+"""Planar scene augmentation: exact rigid motions, a normaliser that covers them, and a policy that
+learns from one scene how the orientation follows the objects' yaw."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+from scipy.spatial.transform import Rotation
+
+from hitld_gym.models import PolicyConfig, TrainConfig, euler_to_rot6d, rot6d_to_matrix, train_policy
+from hitld_gym.models.augment import PlanarAugment
+from hitld_gym.models.normalizer import Normalizer
+
+CENTRE = (0.4, -0.05)
+
+
+def test_apply_is_a_rigid_motion_of_scene_hand_and_orientation() -> None:
+    aug = PlanarAugment(math.radians(20), 0.03, CENTRE)
+    yaw, shift = aug.sample(5, torch.Generator().manual_seed(0))
+    assert yaw.abs().max() <= aug.max_yaw and shift.abs().max() <= aug.max_shift
+    rng = np.random.default_rng(0)
+    points = torch.from_numpy(rng.uniform(0, 1, (5, 7, 6)))
+    state = torch.from_numpy(rng.uniform(0, 1, (5, 3)))
+    rot6d = torch.from_numpy(euler_to_rot6d(rng.uniform(-3, 3, (5, 2, 3))))
+    moved_points, moved_state, moved_rot6d = aug.apply(yaw, shift, points, state, rot6d)
+    for i in range(5):
+        rz = Rotation.from_euler("z", float(yaw[i])).as_matrix()
+        offset = np.array([*CENTRE, 0.0])
+        expect = (points[i, :, :3].numpy() - offset) @ rz.T + offset + [*shift[i].numpy(), 0.0]
+        np.testing.assert_allclose(moved_points[i, :, :3].numpy(), expect, atol=1e-12)
+        np.testing.assert_allclose(
+            moved_state[i].numpy(), (state[i].numpy() - offset) @ rz.T + offset + [*shift[i].numpy(), 0.0]
+        )
+        np.testing.assert_allclose(
+            rot6d_to_matrix(moved_rot6d[i].numpy()), rz @ rot6d_to_matrix(rot6d[i].numpy()), atol=1e-12
+        )
+    np.testing.assert_array_equal(moved_points[..., 3:], points[..., 3:])  # colour untouched
+
+
+def test_envelope_covers_every_moved_sample() -> None:
+    aug = PlanarAugment(math.radians(30), 0.05, CENTRE)
+    rng = np.random.default_rng(1)
+    rot6d = euler_to_rot6d(rng.uniform(-3, 3, (20, 3)))
+    state = rng.uniform(0.2, 0.6, (20, 3))
+    xyz = rng.uniform(0.0, 0.5, (20, 30, 3))
+    normalizer = Normalizer.fit(*aug.envelope(rot6d, state, xyz))
+    yaw, shift = aug.sample(20, torch.Generator().manual_seed(2))
+    points, moved_state, moved = aug.apply(
+        yaw, shift, torch.from_numpy(xyz), torch.from_numpy(state), torch.from_numpy(rot6d[:, None])
+    )
+    for name, data in (("action", moved), ("state", moved_state), ("xyz", points)):
+        assert normalizer.normalize(name, data.float()).abs().max() <= 1.0 + 1e-4, name
+
+
+def test_bad_ranges_are_rejected() -> None:
+    with pytest.raises(ValueError, match="max_yaw"):
+        PlanarAugment(2.0, 0.0, CENTRE)
+    with pytest.raises(ValueError, match="yaw_augment_deg"):
+        TrainConfig(yaw_augment_deg=-1.0)
+
+
+def bar_scene(yaw_deg: float, n_points: int = 64) -> np.ndarray:
+    """A red bar (its long axis at ``yaw_deg``) lying on a grey square table, centred at CENTRE."""
+    rng = np.random.default_rng(int(yaw_deg * 10) % 1000)
+    along = np.array([0.10, 0.012, 0.01]) * rng.uniform(-1, 1, (n_points // 2, 3))
+    bar = Rotation.from_euler("z", yaw_deg, degrees=True).apply(along) + np.array([*CENTRE, 0.02])
+    table = np.c_[rng.uniform(-0.15, 0.15, (n_points // 2, 2)) + CENTRE, np.zeros(n_points // 2)]
+    rgb = np.r_[np.tile([0.9, 0.1, 0.1], (n_points // 2, 1)), np.tile([0.5, 0.5, 0.5], (n_points // 2, 1))]
+    return np.c_[np.r_[bar, table], rgb].astype(np.float32)
+
+
+def test_yaw_augmentation_teaches_orientation_to_follow_the_scene() -> None:
+    """One demonstration: hand over a bar at yaw 0, aligned with it. Turned test scenes need the hand
+    turned with the bar: only the augmented policy does that."""
+    n = 32
+    cloud = np.repeat(bar_scene(0.0)[None], n, axis=0)
+    pos = np.tile(np.array([*CENTRE, 0.1], dtype=np.float32), (n, 1))
+    euler = np.tile([np.pi, 0.0, 0.0], (n, 1))
+    cfg = PolicyConfig(
+        num_points=64,
+        encoder_points=64,
+        encoder_dims=(32, 64),
+        encoder_out_dim=32,
+        state_mlp_dims=(32, 32),
+        timestep_embed_dim=32,
+        mlp_hidden_dim=128,
+        mlp_num_blocks=2,
+    )
+    common = {"epochs": 800, "batch_size": 16, "noise_draws": 8, "lr": 2e-3, "warmup_steps": 20, "seed": 0}
+    test_yaws = np.array([-20.0, -10.0, 10.0, 20.0])
+    clouds = np.stack([bar_scene(y) for y in test_yaws])
+    hand = np.tile(np.array([*CENTRE, 0.1], dtype=np.float32), (len(test_yaws), 1))
+
+    def predicted_yaws(yaw_augment_deg: float) -> np.ndarray:
+        tcfg = TrainConfig(**common, yaw_augment_deg=yaw_augment_deg, shift_augment=0.0)
+        policy, _ = train_policy(cloud, pos, euler, cfg, tcfg, progress=False)
+        pred = Rotation.from_euler("xyz", policy.predict(clouds, hand, seed=0))
+        return pred.as_euler("xyz", degrees=True)[:, 2]
+
+    torch.set_num_threads(1)
+    plain, augmented = predicted_yaws(0.0), predicted_yaws(30.0)
+    assert np.abs(plain).max() < 5.0, plain  # without augmentation: the demonstrated yaw everywhere
+    assert np.all(np.diff(augmented) > 0), augmented  # turns with the bar, in order
+    np.testing.assert_allclose(augmented, test_yaws, atol=8.0)
