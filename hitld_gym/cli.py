@@ -195,6 +195,7 @@ def cmd_train(args: argparse.Namespace) -> None:
             epochs=args.epochs,
             max_steps=args.max_steps or None,
             batch_size=args.batch_size,
+            noise_draws=args.noise_draws,
             seed=args.seed,
             device=args.device,
             yaw_augment_deg=args.yaw_aug,
@@ -292,6 +293,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="cap on optimiser steps (0: no cap; default 2400)",
     )
     train.add_argument("--batch-size", type=positive_int, default=16)
+    train.add_argument(
+        "--noise-draws",
+        type=positive_int,
+        default=8,
+        help="(noise, timestep) draws per encoded observation (default 8; DP3 uses 1)",
+    )
     train.add_argument(
         "--encoder-points",
         type=positive_int,
