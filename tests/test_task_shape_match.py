@@ -205,3 +205,30 @@ def test_expert_solves_a_widely_randomised_scene(make_env) -> None:
 def test_expert_solves_ten_seeds(make_env) -> None:
     env = make_env(ENV_ID, obs_mode="state").unwrapped
     assert sum(run_expert(env, seed, max_steps=1600)["is_success"] for seed in range(10)) >= 9
+
+
+def test_assisted_expert_places_the_piece_from_the_hands_actual_orientation(make_env) -> None:
+    """With the hand turned by someone else, the hand position over the hole is computed from the
+    orientation the hand has, so the off-centre piece still lands on the hole's axis."""
+    from hitld_gym.data.experts import make_expert
+
+    env = make_env(ENV_ID, obs_mode="state").unwrapped
+    env.reset(seed=0)
+    expert = make_expert(env)
+    expert.reset()
+    for _ in range(1600):
+        _, _, _, _, info = expert.step()
+        if info["lifted"]:
+            break
+    assert info["grasped"] and info["lifted"]
+    target = np.array([*env.task.hole_centre()[:2], 0.3])
+    hole_yaw = env.task.hole_yaw()
+    offset = expert._piece_in_hand()[0]
+    tool_now = Rotation.from_quat(env.robot.tool_pose()[1])
+    planned_pos, planned_euler = expert._hand_for(target, hole_yaw)
+    assisted = make_expert(env, owns_orientation=False)
+    assisted_pos, assisted_euler = assisted._hand_for(target, hole_yaw)
+    np.testing.assert_allclose(assisted_euler, planned_euler)  # the orientation asked for is the same
+    np.testing.assert_allclose(planned_pos + Rotation.from_euler("xyz", planned_euler).apply(offset), target)
+    np.testing.assert_allclose(assisted_pos + tool_now.apply(offset), target)
+    assert np.linalg.norm(assisted_pos - planned_pos) > 0.002  # the hand is still turned the grasp's way

@@ -63,10 +63,17 @@ class ShapeMatchExpert(ScriptedExpert):
 
     def _hand_for(self, centre: np.ndarray, yaw: float) -> tuple[np.ndarray, np.ndarray]:
         """Tool position and Kortex Euler that put the piece's centre at ``centre`` with yaw ``yaw``
-        (rad), level."""
+        (rad), level.
+
+        When something else turns the hand (``owns_orientation=False``), the position is where the
+        hand must be to put the piece's centre at ``centre`` with the hand's orientation as it is
+        now, as a person places the piece they see: the piece is held off its centre, so the
+        assistance's few degrees of difference from the planned orientation would otherwise move it
+        sideways by millimetres, enough to catch an arm on the plate."""
         offset, in_hand = self._piece_in_hand()
         tool = Rotation.from_euler("z", yaw) * in_hand.inv()
-        return centre - tool.apply(offset), tool.as_euler("xyz")
+        placing = tool if self.owns_orientation else Rotation.from_quat(self.env.robot.tool_pose()[1])
+        return centre - placing.apply(offset), tool.as_euler("xyz")
 
     def _hole_yaw(self) -> float:
         """The hole's yaw, as the equivalent under the cross's symmetry nearest the piece's yaw."""
