@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 from collections.abc import Sequence
@@ -30,8 +31,8 @@ def non_negative_int(text: str) -> int:
 
 def non_negative_float(text: str) -> float:
     value = float(text)
-    if not value >= 0:
-        raise argparse.ArgumentTypeError(f"must be a number >= 0, got {text}")
+    if not (math.isfinite(value) and value >= 0):
+        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text}")
     return value
 
 
@@ -304,7 +305,7 @@ def build_parser() -> argparse.ArgumentParser:
         type=positive_int,
         default=512,
         help="points the encoder pools over, a random subset of the 2048 in each cloud (default 512; "
-        "2048: the paper's setting, about 2.5x slower)",
+        "2048: the paper's setting, about 2.4x slower per prediction)",
     )
     train.add_argument(
         "--denoiser",
