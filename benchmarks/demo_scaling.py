@@ -33,6 +33,8 @@ def main() -> None:
     parser.add_argument("--policy-every", type=int, default=4)
     parser.add_argument("--out-dir", type=Path, default=Path("runs/scaling"))
     parser.add_argument("--json", type=Path)
+    parser.add_argument("--yaw-aug", type=float, default=0.0, help="as `hitld train --yaw-aug` (degrees)")
+    parser.add_argument("--shift-aug", type=float, default=0.0, help="as `hitld train --shift-aug` (m)")
     args = parser.parse_args()
     torch.set_num_threads(1)
     env_id = resolve_task(args.task)
@@ -48,7 +50,7 @@ def main() -> None:
             data["agent_pos"][keep],
             data["orientation"][keep],
             PolicyConfig(),
-            TrainConfig(),
+            TrainConfig(yaw_augment_deg=args.yaw_aug, shift_augment=args.shift_aug),
             out_dir=args.out_dir / f"{args.task}-{n}",
             episode=data["episode"][keep],
         )

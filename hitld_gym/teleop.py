@@ -35,7 +35,7 @@ import os
 import sys
 import time
 from pathlib import Path
-from typing import Any, TextIO
+from typing import Any, Literal, TextIO
 
 import gymnasium as gym
 import numpy as np
@@ -212,12 +212,15 @@ class Feedback:
     """A status line in the terminal and, in the GUI, the same text over the scene.
 
     Shows the mode, the gripper, the time, resets and the outcome, at most ``rate_hz`` times a
-    second (drawing debug text every tick slows PyBullet's GUI down).
+    second (drawing debug text every tick slows PyBullet's GUI down). ``stream``: where the status
+    line goes; "stdout" is ``sys.stdout`` as it is when the Feedback is made; None: nowhere.
     """
 
-    def __init__(self, env: gym.Env, stream: TextIO | None = sys.stdout, rate_hz: float = 5.0) -> None:
+    def __init__(
+        self, env: gym.Env, stream: TextIO | Literal["stdout"] | None = "stdout", rate_hz: float = 5.0
+    ) -> None:
         self.env = env
-        self.stream = stream
+        self.stream = sys.stdout if stream == "stdout" else stream
         self.period = 1.0 / rate_hz
         self._last = -np.inf
         self._text_id: int | None = None
