@@ -57,25 +57,26 @@ class PlanarAugment:
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Move a batch: points (B, N, C) whose first 3 channels are xyz, hand positions (B, 3) and
         6-D orientations (B, H, 6); returns the three moved (colour channels are kept)."""
-        centre = torch.tensor(self.centre, dtype=points.dtype, device=points.device)
-        yaw, shift = yaw.to(points.device, points.dtype), shift.to(points.device, points.dtype)
-        cos, sin = torch.cos(yaw), torch.sin(yaw)
+        return (
+            self.move_positions(yaw, shift, points),
+            self.move_positions(yaw, shift, state[:, None])[:, 0],
+            self.turn_rot6d(yaw, rot6d),
+        )
 
-        def turn(xy: torch.Tensor, c: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
-            x, y = xy[..., 0], xy[..., 1]
-            return torch.stack([c * x - s * y, s * x + c * y], dim=-1)
+    def move_positions(self, yaw: torch.Tensor, shift: torch.Tensor, xyz: torch.Tensor) -> torch.Tensor:
+        """Positions (B, N, C), first 3 channels xyz: motion b turns and shifts row b's N points."""
+        centre = torch.tensor(self.centre, dtype=xyz.dtype, device=xyz.device)
+        yaw, shift = yaw.to(xyz.device, xyz.dtype), shift.to(xyz.device, xyz.dtype)
+        xy = _turn(xyz[..., :2] - centre, yaw[:, None]) + centre + shift[:, None]
+        return torch.cat([xy, xyz[..., 2:]], dim=-1)
 
-        def place(xyz: torch.Tensor, c: torch.Tensor, s: torch.Tensor, d: torch.Tensor) -> torch.Tensor:
-            xy = turn(xyz[..., :2] - centre, c, s) + centre + d
-            return torch.cat([xy, xyz[..., 2:]], dim=-1)
-
-        b = (slice(None), None)  # broadcast one motion over a cloud's points / a sequence's steps
-        moved_points = place(points, cos[b], sin[b], shift[:, None])
-        moved_state = place(state, cos, sin, shift)
+    @staticmethod
+    def turn_rot6d(yaw: torch.Tensor, rot6d: torch.Tensor) -> torch.Tensor:
+        """6-D orientations (B, H, 6) turned about the vertical by yaw b (each column is a vector)."""
         columns = rot6d.reshape(*rot6d.shape[:-1], 2, 3)
-        c3, s3 = cos[:, None, None], sin[:, None, None]
-        moved_columns = torch.cat([turn(columns[..., :2], c3, s3), columns[..., 2:]], dim=-1)
-        return moved_points, moved_state, moved_columns.reshape(rot6d.shape)
+        yaw = yaw.to(rot6d.device, rot6d.dtype)[:, None, None]
+        turned = torch.cat([_turn(columns[..., :2], yaw), columns[..., 2:]], dim=-1)
+        return turned.reshape(rot6d.shape)
 
     def envelope(
         self, rot6d: np.ndarray, state: np.ndarray, xyz: np.ndarray
@@ -91,18 +92,22 @@ class PlanarAugment:
         shifts = np.array([[sx, sy] for sx in (-1, 1) for sy in (-1, 1)]) * self.max_shift
         grid_yaw = torch.from_numpy(np.repeat(yaws, len(shifts)))
         grid_shift = torch.from_numpy(np.tile(shifts, (len(yaws), 1)))
-        n = len(grid_yaw)
 
-        def moved(points: np.ndarray, orient: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
-            p = torch.from_numpy(np.broadcast_to(points, (n, *points.shape)).copy())
-            r = torch.from_numpy(np.broadcast_to(orient, (n, *orient.shape)).copy())
-            moved_p, _, moved_r = self.apply(grid_yaw, grid_shift, p, p[:, 0], r)
-            return moved_p, moved_r
+        def every_motion(data: np.ndarray) -> torch.Tensor:
+            return torch.from_numpy(np.broadcast_to(data, (len(grid_yaw), *data.shape)).copy())
 
-        moved_state, moved_rot6d = moved(np.asarray(state, np.float64), np.asarray(rot6d, np.float64))
-        moved_corners, _ = moved(corners, np.zeros((1, 6)))
+        moved_state = self.move_positions(grid_yaw, grid_shift, every_motion(np.asarray(state, np.float64)))
+        moved_corners = self.move_positions(grid_yaw, grid_shift, every_motion(corners))
+        moved_rot6d = self.turn_rot6d(grid_yaw, every_motion(np.asarray(rot6d, np.float64)))
         return (
             np.concatenate([rot6d, moved_rot6d.reshape(-1, 6).numpy()]),
             np.concatenate([state, moved_state.reshape(-1, 3).numpy()]),
             np.concatenate([corners, moved_corners.reshape(-1, 3).numpy()]),
         )
+
+
+def _turn(xy: torch.Tensor, yaw: torch.Tensor) -> torch.Tensor:
+    """Turn 2-D vectors (..., 2) counter-clockwise by ``yaw`` (rad; broadcast against xy[..., 0])."""
+    cos, sin = torch.cos(yaw), torch.sin(yaw)
+    x, y = xy[..., 0], xy[..., 1]
+    return torch.stack([cos * x - sin * y, sin * x + cos * y], dim=-1)
