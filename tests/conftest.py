@@ -4,11 +4,22 @@ from __future__ import annotations
 
 import gymnasium as gym
 import pytest
+import torch
 
 import hitld_gym
 from hitld_gym.data.experts import make_expert
 
 SIM_IDS = sorted(hitld_gym.SIM_ENVS)
+
+
+@pytest.fixture(scope="module")
+def one_torch_thread():
+    """Run a module's tests on one torch thread (small networks gain nothing from more, and results
+    do not depend on the machine's core count); restore the setting for other modules."""
+    previous = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(previous)
 
 
 @pytest.fixture

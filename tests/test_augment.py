@@ -16,6 +16,8 @@ from hitld_gym.models.normalizer import Normalizer
 
 CENTRE = (0.4, -0.05)
 
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
+
 
 def test_apply_is_a_rigid_motion_of_scene_hand_and_orientation() -> None:
     aug = PlanarAugment(math.radians(20), 0.03, CENTRE)
@@ -100,7 +102,6 @@ def test_yaw_augmentation_teaches_orientation_to_follow_the_scene() -> None:
         pred = Rotation.from_euler("xyz", policy.predict(clouds, hand, seed=0))
         return pred.as_euler("xyz", degrees=True)[:, 2]
 
-    torch.set_num_threads(1)
     plain, augmented = predicted_yaws(0.0), predicted_yaws(30.0)
     assert np.abs(plain).max() < 5.0, plain  # without augmentation: the demonstrated yaw everywhere
     assert np.all(np.diff(augmented) > 0), augmented  # turns with the bar, in order

@@ -37,14 +37,7 @@ from hitld_gym.models import (
 from hitld_gym.models.networks import ConditionalUnet1D, MLPDenoiser
 from hitld_gym.models.train import action_sequences
 
-
-@pytest.fixture(autouse=True, scope="module")
-def _one_torch_thread():
-    """Tiny networks gain nothing from more threads; restore torch's setting for other test modules."""
-    previous = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(previous)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 # A small network that trains in seconds; same architecture family as the default.

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import torch
 
 from hitld_gym.data.datasets import demonstration_arrays, load_demonstrations, record_demonstrations
 from hitld_gym.models import OrientationDiffusionPolicy, orientation_error_deg
@@ -17,13 +16,15 @@ from hitld_gym.pretrained import pretrained_path
 MEDIAN_LIMIT_DEG = {"HITLD/Screwdriver-v0": 20.0, "HITLD/UnstackCubes-v0": 8.0, "HITLD/ShapeMatch-v0": 8.0}
 
 
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
+
+
 @pytest.mark.parametrize("env_id", sorted(MEDIAN_LIMIT_DEG))
 def test_bundled_policy_predicts_an_unseen_demonstration(env_id: str, tmp_path) -> None:
     policy = OrientationDiffusionPolicy.load(pretrained_path(env_id))
     path, _ = record_demonstrations(env_id, 1, tmp_path / "demo", seed=100, progress=False)
     data = demonstration_arrays(load_demonstrations(path))
     frames = slice(None, None, 4)  # every 4th frame: the study's 10 Hz policy rate
-    torch.set_num_threads(1)
     pred = policy.predict(data["point_cloud"][frames], data["agent_pos"][frames], seed=0)
     err = orientation_error_deg(pred, data["orientation"][frames])
     held = orientation_error_deg(
