@@ -463,3 +463,49 @@ def test_lessons_of_a_trial_carry_into_the_next_trial_of_the_same_block():
     rows = run_block(impatient)
     assert rows[0]["resets"] >= 1 and "lost" in rows[0]["reset_reasons"]
     assert rows[0]["lessons"] == "wait_orientation" and rows[1]["lessons"] == "wait_orientation"
+
+
+def _png_operator_over_a_goal(
+    offset_deg: float, distance: float
+) -> tuple[SimulatedOperator, np.ndarray, float]:
+    """A Point and Go operator at home with the goal ``distance`` m away, ``offset_deg`` off the
+    pointing direction (counter-clockwise seen from above), and the translation it wants. The joint
+    limits are left out of its choice (they would rule out the larger turns from home)."""
+    env = make_method_env(REACH, "png", max_episode_steps=400)
+    env.reset(seed=0)
+    operator = SimulatedOperator(env, OperatorParams(), seed=0)
+    operator.LIMIT_MARGIN_RAD = -np.inf
+    operator.reset()
+    h = operator.interface.pointing_direction()
+    bearing = Rotation.from_rotvec(np.radians(offset_deg) * np.array([0.0, 0.0, 1.0])).apply(h)
+    lin = bearing * 0.5
+    operator._distance = distance
+    matrix = operator.interface.motion_matrix("translation")
+    now = float(np.sum((matrix[:3] @ np.linalg.lstsq(matrix[:3], lin, rcond=None)[0] - lin) ** 2))
+    return operator, lin, now
+
+
+def test_point_and_go_operator_keeps_turning_the_way_it_started_to_point():
+    # A goal just behind square to the hand: turning back towards it (and driving backwards) is a
+    # hair better than turning the other way, which a fresh decision takes...
+    operator, lin, now = _png_operator_over_a_goal(95.0, 0.3)
+    matrix = operator.interface.motion_matrix("translation")
+    _, fresh, _ = operator._best_turn("translation", matrix, lin, now)
+    assert fresh < 0
+    # ... but a participant already turning the other way keeps to it.
+    operator._steer_sign = 1.0
+    _, keep, after = operator._best_turn("translation", matrix, lin, now)
+    assert keep > 0 and after < 0.1 * now
+
+
+def test_point_and_go_operator_tacks_a_small_sideways_error_with_a_small_turn():
+    operator, lin, now = _png_operator_over_a_goal(45.0, 0.004)  # 4 mm away, 45 degrees off
+    matrix = operator.interface.motion_matrix("translation")
+    _, small, _ = operator._best_turn("translation", matrix, lin, now)
+    limit = np.arctan2(0.004 * np.sin(np.pi / 4), SimulatedOperator.TACK_LEAD_M)
+    assert 0 < small <= limit + 1e-9  # about 8 degrees, not all the way round to the goal
+    operator, lin, now = _png_operator_over_a_goal(90.0, 0.3)  # far away: points straight at it
+    _, far, after = operator._best_turn(
+        "translation", operator.interface.motion_matrix("translation"), lin, now
+    )
+    assert abs(far) == pytest.approx(np.pi / 2) and after < 1e-6
