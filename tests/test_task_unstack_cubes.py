@@ -22,7 +22,8 @@ def env(make_env) -> HITLDSimEnv:
 
 
 def on_plate(task: UnstackCubesTask, spot: int) -> np.ndarray:
-    return task.spot_world(spot) + np.array([0.0, 0.0, 0.0005])
+    """Just above resting on ``spot``, for any cube: they all have the nominal size here."""
+    return task.spot_world(spot, cube=0) + np.array([0.0, 0.0, 0.0005])
 
 
 def test_reset_leaves_a_still_tower_beside_the_plate(env: HITLDSimEnv) -> None:

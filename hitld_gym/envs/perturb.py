@@ -17,6 +17,14 @@ model), drawn per episode from the env's seed, and off by default:
   object.
 - ``object_colour``: each task object's colour is scaled per channel by a gain in ``[1 - c, 1 + c]`` (one
   gain per object, so a body's parts keep their contrast).
+- ``object_scale``: each movable task object (the cubes, the screwdriver, the cross piece) is built ``f``
+  times its nominal size, ``f`` uniform in ``[1 - s, 1 + s]`` (one factor per object, ``s <=``
+  ``MAX_OBJECT_SCALE``, 0.2), with ``f^3`` times its mass (the same density), resting on the table (or on
+  the cube below) as the nominal object does. Fixed objects keep their size: the plate, the tube (4.5 cm
+  across inside, wide enough for every handle) and the shape sorter, whose hole is cut for the piece's
+  real size with the task's clearance. The task draws the factors
+  (:meth:`~hitld_gym.sim.world.BulletWorld.draw_object_scale`) and reads every size it places, judges
+  or grasps by from them, so success tests and the scripted experts follow the scaled objects.
 
 Wider per-seed layouts are the task's own ``randomization`` kwarg (> 1 goes beyond the training range).
 
@@ -26,7 +34,7 @@ are unchanged: a perturbed episode shows the nominal episode's scene, perturbed.
 How the env uses this (three calls at reset)::
 
     episode = self.perturbations.episode(self.np_random)
-    with episode.recolouring(self.world):
+    with episode.object_variants(self.world):
         self.task.build(self.world, self.np_random)
     episode.add_distractors(self.world, self.task.crop_box)
     self.camera = episode.camera(nominal_camera, self.world)
@@ -36,7 +44,7 @@ from __future__ import annotations
 
 import contextlib
 import math
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, fields, replace
 from typing import Any
 
@@ -50,8 +58,18 @@ from hitld_gym.perception.pointcloud import CameraIntrinsics
 from hitld_gym.sim.camera import CameraConfig, SimCamera
 from hitld_gym.sim.world import TABLE_TOP_Z, BulletWorld, Primitive
 
-__all__ = ["DISTRACTOR_CLEARANCE", "EpisodePerturbation", "Perturbations", "PerturbedCamera", "offset_camera"]
+__all__ = [
+    "DISTRACTOR_CLEARANCE",
+    "MAX_OBJECT_SCALE",
+    "EpisodePerturbation",
+    "Perturbations",
+    "PerturbedCamera",
+    "offset_camera",
+]
 
+#: Largest ``object_scale`` spread: objects from 0.8 to 1.2 times their size, a range in which every
+#: task stays solvable as built (its scripted expert succeeds; see docs/robustness.md).
+MAX_OBJECT_SCALE = 0.2
 #: Least horizontal gap (m) between a distractor's footprint and any task object's.
 DISTRACTOR_CLEARANCE = 0.06
 #: Distractors stay this far (m) inside the crop box's x-y edges.
@@ -68,6 +86,7 @@ class Perturbations:
     colour_shift: float = 0.0
     distractors: int = 0
     object_colour: float = 0.0
+    object_scale: float = 0.0
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "depth_noise", resolve_depth_noise(self.depth_noise))
@@ -76,6 +95,7 @@ class Perturbations:
             ("camera_tilt_deg", 30.0),
             ("colour_shift", 1.0),
             ("object_colour", 1.0),
+            ("object_scale", MAX_OBJECT_SCALE),
         ):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and 0.0 <= value <= high):
@@ -137,27 +157,35 @@ class EpisodePerturbation:
         return self._rng
 
     @contextlib.contextmanager
-    def recolouring(self, world: BulletWorld) -> Iterator[None]:
-        """Within the block, every body the world creates gets this episode's colour variant."""
-        if self.config.object_colour <= 0.0:
-            yield
-            return
-        build = world.add_body
-        spread = self.config.object_colour
+    def object_variants(self, world: BulletWorld) -> Iterator[None]:
+        """Within the block, the task objects the world builds are this episode's variants: every body
+        the world creates gets its colour variant (``object_colour``) and every size factor the task
+        draws (``world.draw_object_scale()``) is this episode's (``object_scale``)."""
+        cfg = self.config
+        variants: dict[str, Callable[..., Any]] = {}
+        if cfg.object_colour > 0.0:
+            build = world.add_body
 
-        def add_variant(
-            parts: Sequence[Primitive], *args: Any, rgba: Any = (0.8, 0.8, 0.8, 1.0), **kw: Any
-        ) -> int:
-            colours = np.array([rgba] * len(parts) if np.ndim(rgba) == 1 else rgba, dtype=np.float64)
-            gain = self.rng.uniform(1.0 - spread, 1.0 + spread, 3)
-            colours[:, :3] = np.clip(colours[:, :3] * gain, 0.0, 1.0)
-            return build(parts, *args, rgba=[tuple(c) for c in colours], **kw)
+            def add_recoloured(
+                parts: Sequence[Primitive], *args: Any, rgba: Any = (0.8, 0.8, 0.8, 1.0), **kw: Any
+            ) -> int:
+                colours = np.array([rgba] * len(parts) if np.ndim(rgba) == 1 else rgba, dtype=np.float64)
+                gain = self.rng.uniform(1.0 - cfg.object_colour, 1.0 + cfg.object_colour, 3)
+                colours[:, :3] = np.clip(colours[:, :3] * gain, 0.0, 1.0)
+                return build(parts, *args, rgba=[tuple(c) for c in colours], **kw)
 
-        world.add_body = add_variant  # type: ignore[method-assign]
+            variants["add_body"] = add_recoloured
+        if cfg.object_scale > 0.0:
+            variants["draw_object_scale"] = lambda: float(
+                self.rng.uniform(1.0 - cfg.object_scale, 1.0 + cfg.object_scale)
+            )
+        for name, variant in variants.items():
+            setattr(world, name, variant)
         try:
             yield
         finally:
-            del world.add_body
+            for name in variants:
+                delattr(world, name)
 
     def add_distractors(
         self, world: BulletWorld, crop_box: tuple[Sequence[float], Sequence[float]]

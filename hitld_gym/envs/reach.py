@@ -14,7 +14,8 @@ class ReachTask(Task):
 
     Target range (base frame, m), scaled about its centre by ``randomization``:
     x 0.25-0.55, y -0.25-0.25, z 0.08-0.40 (clipped to 5 cm inside the workspace). Success: the tool frame within
-    ``distance_threshold`` (2 cm) of the target.
+    ``distance_threshold`` (2 cm) of the target. There is no object to move, so nothing here has a size
+    variant (the ``object_scale`` perturbation leaves Reach as it is).
     """
 
     name = "Reach"

@@ -31,6 +31,12 @@ class ScrewdriverTask(Task):
     on its handle with the shaft just off the table. The tube is a ring of 12 wall boxes, 4.5 cm
     across inside, 9 cm high, with a 5 mm floor; it is static, like a weighted tool cup that the arm cannot knock over.
 
+    Size variants (the ``object_scale`` perturbation): the screwdriver is built at the drawn factor
+    times its nominal size (every length and the centre of mass with it; the densities kept, so the
+    mass goes with the volume), and every test below reads its scaled dimensions. The tube keeps its
+    size: it is a fixed holder, and its 4.5 cm inside takes every variant's handle (2.4 cm across at
+    most).
+
     Nominal scene (base frame, m): screwdriver centre of mass at (0.38, -0.10), lying with the
     handle pointing at yaw 60 degrees (away from the robot and to its left, the tip towards the
     base); tube at (0.46, 0.10). Per-seed offsets, uniform, scaled by ``randomization``:
@@ -61,6 +67,7 @@ class ScrewdriverTask(Task):
         (0.70, 0.30, 0.45),
     )
 
+    # The nominal screwdriver; ``_build_geometry`` makes the episode's (``handle_radius``, ...).
     HANDLE_RADIUS = 0.010
     HANDLE_LENGTH = 0.095
     SHAFT_RADIUS = 0.0033
@@ -69,7 +76,9 @@ class ScrewdriverTask(Task):
     SHAFT_DENSITY = 7850.0  # steel
     #: Where the hand should hold the handle, along the screwdriver's x axis from the centre of
     #: mass (m): the 25 mm pads then cover the centre of mass, so gravity barely twists the
-    #: screwdriver in the pads while it is horizontal.
+    #: screwdriver in the pads while it is horizontal. Not scaled with a size variant: the pads are the
+    #: gripper's, and from 0.8 to 1.2 times the size they still cover the centre of mass and stay 2 to
+    #: 4 mm clear of the ferrule (which sits 4.7 mm times the scale from the centre of mass).
     GRASP_OFFSET = 0.011
 
     TUBE_INNER_RADIUS = 0.0225
@@ -98,34 +107,39 @@ class ScrewdriverTask(Task):
         self.tube = -1
         self.tube_pos = np.array([*self.TUBE_XY, TABLE_TOP_Z])
         self.lifted = False
-        self._build_geometry()
+        self._build_geometry(1.0)
 
-    def _build_geometry(self) -> None:
-        """Part masses, the centre of mass and the key points along the screwdriver's axis."""
-        handle_mass = self.HANDLE_DENSITY * math.pi * self.HANDLE_RADIUS**2 * self.HANDLE_LENGTH
-        shaft_mass = self.SHAFT_DENSITY * math.pi * self.SHAFT_RADIUS**2 * self.SHAFT_LENGTH
+    def _build_geometry(self, scale: float) -> None:
+        """The screwdriver at ``scale`` times its nominal size: its dimensions, part masses, centre of
+        mass and the key points along its axis, which everything below reads."""
+        self.handle_radius = self.HANDLE_RADIUS * scale
+        self.handle_length = self.HANDLE_LENGTH * scale
+        self.shaft_radius = self.SHAFT_RADIUS * scale
+        self.shaft_length = self.SHAFT_LENGTH * scale
+        handle_mass = self.HANDLE_DENSITY * math.pi * self.handle_radius**2 * self.handle_length
+        shaft_mass = self.SHAFT_DENSITY * math.pi * self.shaft_radius**2 * self.shaft_length
         self.mass = handle_mass + shaft_mass
         # Axis coordinates with the ferrule (handle/shaft joint) at 0, handle towards +x.
-        com = (handle_mass * self.HANDLE_LENGTH / 2 - shaft_mass * self.SHAFT_LENGTH / 2) / self.mass
+        com = (handle_mass * self.handle_length / 2 - shaft_mass * self.shaft_length / 2) / self.mass
         self.ferrule_x = -com
-        self.handle_end_x = self.HANDLE_LENGTH - com
-        self.tip_x = -self.SHAFT_LENGTH - com
+        self.handle_end_x = self.handle_length - com
+        self.tip_x = -self.shaft_length - com
 
     # -- scene ---------------------------------------------------------------------------
     def screwdriver_parts(self) -> list[Primitive]:
         return [
             Primitive(
                 "cylinder",
-                radius=self.HANDLE_RADIUS,
-                length=self.HANDLE_LENGTH,
-                pos=(self.ferrule_x + self.HANDLE_LENGTH / 2, 0.0, 0.0),
+                radius=self.handle_radius,
+                length=self.handle_length,
+                pos=(self.ferrule_x + self.handle_length / 2, 0.0, 0.0),
                 orn=_ALONG_X,
             ),
             Primitive(
                 "cylinder",
-                radius=self.SHAFT_RADIUS,
-                length=self.SHAFT_LENGTH,
-                pos=(self.ferrule_x - self.SHAFT_LENGTH / 2, 0.0, 0.0),
+                radius=self.shaft_radius,
+                length=self.shaft_length,
+                pos=(self.ferrule_x - self.shaft_length / 2, 0.0, 0.0),
                 orn=_ALONG_X,
             ),
         ]
@@ -156,17 +170,18 @@ class ScrewdriverTask(Task):
 
     def nominal_screwdriver_pose(self, xy: np.ndarray, yaw: float) -> tuple[np.ndarray, np.ndarray]:
         """Lying on its handle at ``xy`` (its centre of mass), handle pointing along ``yaw``."""
-        pos = np.array([xy[0], xy[1], TABLE_TOP_Z + self.HANDLE_RADIUS + 0.0005])
+        pos = np.array([xy[0], xy[1], TABLE_TOP_Z + self.handle_radius + 0.0005])
         return pos, Rotation.from_euler("z", yaw).as_quat()
 
     def build(self, world: BulletWorld, rng: np.random.Generator) -> None:
         self.world = world
         self.lifted = False
-        scale = self.randomization
+        self._build_geometry(world.draw_object_scale())
+        r = self.randomization
         for _ in range(100):
-            sd_xy = self.SCREWDRIVER_XY + rng.uniform(-1, 1, 2) * self.SCREWDRIVER_XY_RANGE * scale
-            yaw = self.SCREWDRIVER_YAW + float(rng.uniform(-1, 1) * self.SCREWDRIVER_YAW_RANGE * scale)
-            tube_xy = self.TUBE_XY + rng.uniform(-1, 1, 2) * self.TUBE_XY_RANGE * scale
+            sd_xy = self.SCREWDRIVER_XY + rng.uniform(-1, 1, 2) * self.SCREWDRIVER_XY_RANGE * r
+            yaw = self.SCREWDRIVER_YAW + float(rng.uniform(-1, 1) * self.SCREWDRIVER_YAW_RANGE * r)
+            tube_xy = self.TUBE_XY + rng.uniform(-1, 1, 2) * self.TUBE_XY_RANGE * r
             if self._clear_of_each_other(sd_xy, yaw, tube_xy):
                 break
         self.tube_pos = np.array([*tube_xy, TABLE_TOP_Z])
@@ -189,7 +204,7 @@ class ScrewdriverTask(Task):
         axis = np.array([math.cos(yaw), math.sin(yaw)])
         s = np.clip(np.dot(tube_xy - sd_xy, axis), self.tip_x, self.handle_end_x)
         gap = np.linalg.norm(tube_xy - (sd_xy + s * axis))
-        return bool(gap > self.TUBE_INNER_RADIUS + self.TUBE_WALL + self.HANDLE_RADIUS + 0.05)
+        return bool(gap > self.TUBE_INNER_RADIUS + self.TUBE_WALL + self.handle_radius + 0.05)
 
     # -- privileged state ----------------------------------------------------------------
     @property
@@ -243,7 +258,7 @@ class ScrewdriverTask(Task):
         pos, _ = self.screwdriver_pose()
         tip, handle_end, axis = self.tip(), self.handle_end(), self.axis()
         grasped = self.grasped(robot)
-        if grasped and pos[2] > TABLE_TOP_Z + self.HANDLE_RADIUS + self.LIFT_HEIGHT:
+        if grasped and pos[2] > TABLE_TOP_Z + self.handle_radius + self.LIFT_HEIGHT:
             self.lifted = True
         free = not robot.touching(self.screwdriver)
         tilt = math.degrees(math.acos(float(np.clip(axis[2], -1.0, 1.0))))

@@ -25,6 +25,12 @@ class ShapeMatchTask(Task):
     clearance the piece passes only with its yaw within about 5 degrees of the hole's (modulo 90
     degrees) and nearly level; at 45 degrees it rests on the plate.
 
+    Size variants (the ``object_scale`` perturbation): the piece is built at the drawn factor times its
+    nominal size (``bar_half``, mass with the volume). The box keeps its size (its 13 cm inside takes
+    every variant) but its hole is always cut for the piece's real cross, grown by ``clearance``, as a
+    shape sorter is made for its pieces; the yaw tolerance through the hole then shrinks a little for
+    a larger piece and grows for a smaller one.
+
     Nominal scene (base frame, m / degrees): piece centre (0.38, 0.10), yaw 20; box centre
     (0.42, -0.10), yaw 0. Per-seed ranges, each multiplied by ``randomization`` (clipped to 2.5,
     beyond which the piece could touch the box or leave the top-down reach): piece centre +-2 cm in
@@ -64,7 +70,7 @@ class ShapeMatchTask(Task):
     #: Region (x range, y range; base frame, m) the piece's centre must stay in to be graspable.
     REACH: ClassVar[tuple[tuple[float, float], tuple[float, float]]] = ((0.20, 0.65), (-0.35, 0.35))
 
-    #: Half length, half width and half thickness (m) of each bar of the cross.
+    #: Half length, half width and half thickness (m) of each bar of the nominal cross.
     BAR_HALF = (0.04, 0.0125, 0.0125)
     PIECE_MASS = 0.06
     PIECE_COLOUR = (0.85, 0.15, 0.12, 1.0)
@@ -98,14 +104,22 @@ class ShapeMatchTask(Task):
         self.box = -1
         self.box_pose = (np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]))
         self.lifted = False
+        self._size_piece(1.0)
+
+    # -- geometry --------------------------------------------------------------------------
+    def _size_piece(self, scale: float) -> None:
+        """The piece at ``scale`` times its nominal size: ``bar_half``, its mass and its corners, which
+        everything else (the hole included) reads."""
+        # Half length, half width and half thickness (m) of each bar of this episode's piece.
+        self.bar_half = tuple(h * scale for h in self.BAR_HALF)
+        self.piece_mass = self.PIECE_MASS * scale**3
         # Corners of the two bars in the piece frame (16 x 3): exact extremes of the piece.
-        a, b, c = self.BAR_HALF
+        a, b, c = self.bar_half
         signs = np.array(
             [[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=np.float64
         )
         self._corners = np.vstack([signs * (a, b, c), signs * (b, a, c)])
 
-    # -- geometry --------------------------------------------------------------------------
     @property
     def plate_top(self) -> float:
         """Height (m) of the top plate's upper face."""
@@ -122,14 +136,15 @@ class ShapeMatchTask(Task):
         return self.BOX_HALF - self.WALL
 
     def piece_parts(self) -> list[Primitive]:
-        a, b, c = self.BAR_HALF
+        a, b, c = self.bar_half
         return [Primitive("box", half_extents=(a, b, c)), Primitive("box", half_extents=(b, a, c))]
 
     def box_parts(self) -> list[Primitive]:
-        """Floor, four walls and the eight boxes of a top plate that leave a cross-shaped hole."""
+        """Floor, four walls and the eight boxes of a top plate that leave a cross-shaped hole (the
+        piece's cross grown by ``clearance``)."""
         h, w, pt = self.BOX_HALF, self.WALL, self.PLATE
-        hole_long = self.BAR_HALF[0] + self.clearance
-        hole_wide = self.BAR_HALF[1] + self.clearance
+        hole_long = self.bar_half[0] + self.clearance
+        hole_wide = self.bar_half[1] + self.clearance
         wall_h = (self.plate_bottom - TABLE_TOP_Z - w) / 2
         wall_z = w + wall_h
         plate_z = self.plate_top - TABLE_TOP_Z - pt / 2
@@ -174,6 +189,7 @@ class ShapeMatchTask(Task):
     def build(self, world: BulletWorld, rng: np.random.Generator) -> None:
         self.world = world
         self.lifted = False
+        self._size_piece(world.draw_object_scale())  # first: the box's hole is cut for the piece
         layout = self.sample_layout(rng)
         parts = self.box_parts()
         colours = [self.BOX_COLOUR] * 5 + [self.PLATE_COLOUR] * (len(parts) - 5)
@@ -183,8 +199,8 @@ class ShapeMatchTask(Task):
         self.box_pose = (box_pos, box_orn)
         self.piece = world.add_body(
             self.piece_parts(),
-            mass=self.PIECE_MASS,
-            pos=(*layout["piece"], TABLE_TOP_Z + self.BAR_HALF[2] + 0.0005),
+            mass=self.piece_mass,
+            pos=(*layout["piece"], TABLE_TOP_Z + self.bar_half[2] + 0.0005),
             orn=Rotation.from_euler("z", float(layout["piece_yaw"])).as_quat(),
             rgba=self.PIECE_COLOUR,
         )
@@ -220,7 +236,7 @@ class ShapeMatchTask(Task):
         rot = Rotation.from_euler("z", yaw)
         if tilt is not None:
             rot = Rotation.from_rotvec(np.asarray(tilt, dtype=np.float64)) * rot
-        z = TABLE_TOP_Z + self.BAR_HALF[2] if z is None else z
+        z = TABLE_TOP_Z + self.bar_half[2] if z is None else z
         self._world().set_body_pose(self.piece, (float(xy[0]), float(xy[1]), float(z)), rot.as_quat())
 
     def object_state(self) -> np.ndarray:
@@ -296,7 +312,7 @@ class ShapeMatchTask(Task):
             return 1.0
         pos, _ = self.piece_pose()
         reach = float(np.linalg.norm(robot.tool_pose()[0] - pos))
-        goal = np.array([*self.box_pose[0][:2], TABLE_TOP_Z + self.WALL + self.BAR_HALF[2]])
+        goal = np.array([*self.box_pose[0][:2], TABLE_TOP_Z + self.WALL + self.bar_half[2]])
         place = float(np.linalg.norm(pos - goal))
         yaw = abs(np.radians(status.progress["yaw_error_deg"]))
         return -reach - place - 0.1 * yaw

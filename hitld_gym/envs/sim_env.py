@@ -127,7 +127,7 @@ class HITLDSimEnv(HITLDEnvBase):
         self.robot = self._restore_base_scene()
         self.robot.reset_joints(GEN3_LITE.pose(self.task.initial_pose))
         episode = self.perturbations.episode(self.np_random)
-        with episode.recolouring(self.world):
+        with episode.object_variants(self.world):
             self.task.build(self.world, self.np_random)
         episode.add_distractors(self.world, self.task.crop_box)
         self.camera = episode.camera(self.nominal_camera, self.world)

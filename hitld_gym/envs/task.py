@@ -34,7 +34,9 @@ class Task(ABC):
     """A task is a scene plus a goal. One instance lives in one env.
 
     Subclasses set the class attributes and implement ``build``, ``object_state`` and
-    ``evaluate``; the env calls ``build`` on an empty world at every reset.
+    ``evaluate``; the env calls ``build`` on an empty world at every reset. ``build`` draws each
+    movable object's size factor from ``world.draw_object_scale()`` (1 unless the ``object_scale``
+    perturbation is on) and builds, places and judges that object at the scaled size.
 
     Args:
         randomization: scale of the per-seed randomisation ranges (1.0 = the documented

@@ -44,9 +44,14 @@ class UnstackCubesTask(Task):
     plate yaw +-3 deg. When wide ranges (randomization > 1) would bring the tower within 1.5 cm of
     the plate's edge, tower and plate are pushed apart along y, so the scene stays solvable.
 
+    Size variants (the ``object_scale`` perturbation): each cube is drawn at its own size
+    (``cube_sizes``, mass with the volume) and stacked on the real top of the cube below; the plate and
+    its placement spots keep their size (7 cm apart: room for three 6 cm cubes). Every test below
+    reads each cube's own size.
+
     Success: every cube *rests on the plate*: its centre lies inside the plate's footprint (so
     its centre of mass is supported), it sits flat on a face (tilt < 10 deg) at plate height
-    (centre within 8 mm of plate top + 2.5 cm, which excludes a cube on a cube), it is still
+    (centre within 8 mm of plate top + half its size, which excludes a cube on a cube), it is still
     (slower than ``REST_SPEED``, 5 cm/s) and the hand does not touch it (it is released). A cube
     stacked on a cube on the plate therefore is not on the plate. A failure is never a success.
 
@@ -96,6 +101,8 @@ class UnstackCubesTask(Task):
         super().__init__(randomization)
         self.world: BulletWorld | None = None
         self.cubes: list[int] = []
+        #: Edge (m) of each cube this episode (bottom, middle, top): ``CUBE_SIZE`` unless size-perturbed.
+        self.cube_sizes = [self.CUBE_SIZE] * 3
         self.plate = -1
         self.plate_pose = (np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]))
 
@@ -114,7 +121,7 @@ class UnstackCubesTask(Task):
             + self.PLATE_HALF[1] * abs(np.cos(plate_yaw))
             + self.PLATE_HALF[0] * abs(np.sin(plate_yaw))
         )
-        tower_edge = tower[1] - self.CUBE_SIZE / np.sqrt(2) - np.abs(offsets[:, 1]).max()
+        tower_edge = tower[1] - max(self.cube_sizes) / np.sqrt(2) - np.abs(offsets[:, 1]).max()
         if tower_edge - plate_edge < self.MIN_CLEARANCE:
             push = (self.MIN_CLEARANCE - (tower_edge - plate_edge)) / 2
             tower[1] += push
@@ -129,6 +136,8 @@ class UnstackCubesTask(Task):
 
     def build(self, world: BulletWorld, rng: np.random.Generator) -> None:
         self.world = world
+        scales = [world.draw_object_scale() for _ in range(3)]
+        self.cube_sizes = [self.CUBE_SIZE * f for f in scales]
         layout = self.sample_layout(rng)
         plate_orn = Rotation.from_euler("z", float(layout["plate_yaw"])).as_quat()
         plate_pos = np.array([*layout["plate"], TABLE_TOP_Z + self.PLATE_HALF[2]])
@@ -140,21 +149,23 @@ class UnstackCubesTask(Task):
             rgba=(0.8, 0.8, 0.78, 1),
         )
         self.plate_pose = (plate_pos, plate_orn)
-        half = self.CUBE_SIZE / 2
         self.cubes = []
-        for i in range(3):
+        below = 0.0  # height of the tower under cube i
+        for i, (size, f) in enumerate(zip(self.cube_sizes, scales, strict=True)):
+            half = size / 2
             xy = layout["tower"] + layout["offsets"][i]
             # A hair of clearance between cubes: they drop onto each other during settle.
-            pos = (*xy, TABLE_TOP_Z + half + i * (self.CUBE_SIZE + 0.0005) + 0.0002)
+            pos = (*xy, TABLE_TOP_Z + half + below + 0.0002)
             orn = Rotation.from_euler("z", float(layout["yaws"][i])).as_quat()
             cube = world.add_body(
                 [Primitive("box", half_extents=(half, half, half))],
-                mass=self.CUBE_MASS,
+                mass=self.CUBE_MASS * f**3,
                 pos=pos,
                 orn=orn,
                 rgba=self.CUBE_COLOURS[i],
             )
             self.cubes.append(cube)
+            below += size + 0.0005
 
     # -- privileged state ------------------------------------------------------------------
     def _sim(self) -> BulletClient:
@@ -178,10 +189,10 @@ class UnstackCubesTask(Task):
         rot = Rotation.from_quat(orn)
         return rot.inv().apply(np.asarray(xyz) - pos) - np.array([0.0, 0.0, self.PLATE_HALF[2]])
 
-    def spot_world(self, index: int) -> np.ndarray:
-        """Base-frame centre of placement spot ``index`` for a cube resting on the plate."""
+    def spot_world(self, index: int, cube: int) -> np.ndarray:
+        """Base-frame centre of cube ``cube`` (0 bottom .. 2 top) resting on placement spot ``index``."""
         pos, orn = self.plate_pose
-        local = np.array([*self.PLACE_SPOTS[index], self.PLATE_HALF[2] + self.CUBE_SIZE / 2])
+        local = np.array([*self.PLACE_SPOTS[index], self.PLATE_HALF[2] + self.cube_sizes[cube] / 2])
         return pos + Rotation.from_quat(orn).apply(local)
 
     @property
@@ -204,7 +215,7 @@ class UnstackCubesTask(Task):
         local = self.plate_frame(np.asarray(pos))
         if abs(local[0]) > self.PLATE_HALF[0] or abs(local[1]) > self.PLATE_HALF[1]:
             return False
-        if abs(local[2] - self.CUBE_SIZE / 2) > 0.008 or cube_tilt(np.asarray(quat)) > np.radians(10):
+        if abs(local[2] - self.cube_sizes[index] / 2) > 0.008 or cube_tilt(np.asarray(quat)) > np.radians(10):
             return False
         assert self.world is not None
         if not self.world.at_rest(cube):
@@ -212,13 +223,15 @@ class UnstackCubesTask(Task):
         return not self.touches_robot(cube, robot)
 
     def on_cube(self, index: int) -> bool:
-        """Cube ``index`` rests on another cube: touches one whose centre is well below its own."""
+        """Cube ``index`` rests on another cube: touches one whose centre is well below its own (by more
+        than 0.6 of the centres' height apart when stacked)."""
         sim = self._sim()
         z = sim.getBasePositionAndOrientation(self.cubes[index])[0][2]
-        for other in self.cubes:
+        for other, other_size in zip(self.cubes, self.cube_sizes, strict=True):
             if other == self.cubes[index]:
                 continue
-            below = sim.getBasePositionAndOrientation(other)[0][2] < z - 0.6 * self.CUBE_SIZE
+            stacked_dz = (self.cube_sizes[index] + other_size) / 2
+            below = sim.getBasePositionAndOrientation(other)[0][2] < z - 0.6 * stacked_dz
             assert self.world is not None
             if below and self.world.touching(self.cubes[index], other, self.CONTACT_DISTANCE):
                 return True
@@ -257,6 +270,6 @@ class UnstackCubesTask(Task):
             nxt = max(todo, key=lambda i: poses[i][0][2])
             reward -= min(float(np.linalg.norm(robot.tool_pose()[0] - poses[nxt][0])), 0.5)
             for rank, i in enumerate(sorted(todo, key=lambda i: -poses[i][0][2])):
-                spot = self.spot_world(rank + 3 - len(todo))
+                spot = self.spot_world(rank + 3 - len(todo), i)
                 reward -= min(float(np.linalg.norm(poses[i][0][:2] - spot[:2])), 0.5)
         return float(reward)

@@ -14,7 +14,8 @@ Perturbations and their levels on the command line (``--perturb NAME=LEVEL,LEVEL
 - ``depth_noise=none,d435,d415``: the sensor model (:mod:`hitld_gym.perception.depth_noise`);
 - ``camera_offset=0,0.01:2``: the render camera moved by 0.01 m and turned by 2 degrees (``SHIFT:TILT``;
   a bare number is a shift with no tilt), the calibration left nominal;
-- ``colour_shift=0,0.2``, ``object_colour=0,0.3``, ``distractors=0,3``, ``randomization=1,1.5``.
+- ``colour_shift=0,0.2``, ``object_colour=0,0.3``, ``distractors=0,3``, ``randomization=1,1.5``;
+- ``object_scale=0,0.1,0.2``: each movable object's size times a factor in ``[1 - s, 1 + s]`` (s <= 0.2).
 
 Names joined by ``+`` perturb together, with levels joined the same way:
 ``--perturb depth_noise+camera_offset=none+0,d435+0.01:2``.
@@ -91,6 +92,7 @@ _PERTURBATION_FIELDS: dict[str, Callable[[str], dict[str, Any]]] = {
     "camera_offset": _camera_offset,
     "colour_shift": lambda level: {"colour_shift": _number(level, "colour_shift")},
     "object_colour": lambda level: {"object_colour": _number(level, "object_colour")},
+    "object_scale": lambda level: {"object_scale": _number(level, "object_scale")},
     "distractors": lambda level: {"distractors": _number(level, "distractors", int)},
 }
 #: Env kwargs that are not ``Perturbations`` fields but sweep the same way.

@@ -38,7 +38,8 @@ class ScrewdriverExpert(ScriptedExpert):
     """
 
     #: Tool-frame height (m) of the grasp: the pad tips 3 mm above the table, the pads across
-    #: the handle's widest line (1 cm up).
+    #: the handle's widest line (its axis, 1 cm up). The same for every size variant: the tips are
+    #: as low as they safely go, and the pads cover the axis of a handle 0.8 to 1.2 times the size.
     GRASP_Z = 0.018
     #: Tool height (m) at which the hand starts pitching the shaft down (the tip clear of the table).
     PITCH_START_Z = 0.07

@@ -27,10 +27,13 @@ class ShapeMatchExpert(ScriptedExpert):
     tilted a little in the hand still arrives level, at the hole's yaw and centred on the hole.
     """
 
-    #: Distance (m) from the cross's centre to the pads' centre along the grasped arm: the pads
-    #: (2.5 cm wide) then stay 4 mm clear of the crossing bar while covering most of the arm.
+    #: Distance (m) from the cross's centre to the pads' centre along the grasped arm of the nominal
+    #: piece: the pads (2.5 cm wide) then stay 4 mm clear of the crossing bar while covering most of
+    #: the arm. For a size variant it moves with the crossing bar's side, keeping those 4 mm.
     GRASP_OFFSET = 0.029
-    #: Height (m) of the pad tips above the table when grasping.
+    #: Height (m) of the pad tips above the table when grasping the nominal piece. For a size variant
+    #: the tips move with the piece's top face, so the pads grip the same depth of it (a thinner piece
+    #: gripped by less of the pads twists in them).
     GRASP_TIP_HEIGHT = 0.006
     #: Height (m) of the piece's lowest point above the top plate while carrying it over.
     CARRY_CLEARANCE = 0.03
@@ -91,10 +94,12 @@ class ShapeMatchExpert(ScriptedExpert):
         close_dir = hand.apply([1.0, 0.0, 0.0])
         arm_dir = np.array([-close_dir[1], close_dir[0], 0.0])
         tool_now = self.env.robot.tool_pose()[0]
-        grasps = [piece_pos + s * self.GRASP_OFFSET * arm_dir for s in (-1.0, 1.0)]
+        offset = self.GRASP_OFFSET + (task.bar_half[1] - task.BAR_HALF[1])
+        grasps = [piece_pos + s * offset * arm_dir for s in (-1.0, 1.0)]
         grasp = min(grasps, key=lambda g: float(np.linalg.norm(g[:2] - tool_now[:2])))
         yield Waypoint(pos=[grasp[0], grasp[1], 0.10], euler=hand.as_euler("xyz"), tol=0.01, rot_tol_deg=2.0)
-        grasp_z = self.GRASP_TIP_HEIGHT + self._tip_below_tool()
+        tip_height = self.GRASP_TIP_HEIGHT + 2 * (task.bar_half[2] - task.BAR_HALF[2])
+        grasp_z = tip_height + self._tip_below_tool()
         yield Waypoint(pos=[grasp[0], grasp[1], grasp_z], tol=0.002, rot_tol_deg=1.5, speed=0.4)
         # Close where the hand is (a hair higher): a hand still creeping down would press the
         # clamped piece into the table and twist it in the grasp.

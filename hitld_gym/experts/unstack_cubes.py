@@ -41,7 +41,7 @@ class UnstackCubesExpert(ScriptedExpert):
         task = self.env.task
         assert isinstance(task, UnstackCubesTask)
         tower_y = np.mean([pos[1] for pos, _ in task.cube_poses()])
-        spot_y = [task.spot_world(i)[1] for i in range(3)]
+        spot_y = [task.spot_world(i, cube=0)[1] for i in range(3)]  # the same for every cube
         spots = sorted(range(3), key=lambda i: -abs(spot_y[i] - tower_y))
         for cube_index, spot in zip((2, 1, 0), spots, strict=True):
             yield from self._move_cube(task, cube_index, spot)
@@ -69,7 +69,7 @@ class UnstackCubesExpert(ScriptedExpert):
         offset = self.env.robot.tool_pose()[0][2] - held[2]
         slip = nearest_equivalent(self._hand_yaw() - cube_yaw(held_quat), 0.0, np.pi / 2)
         carry = (np.pi, 0.0, nearest_equivalent(task.plate_yaw + slip, self._hand_yaw(), np.pi))
-        target = task.spot_world(spot)
+        target = task.spot_world(spot, cube_index)
         above = (*target[:2], self.TRANSIT_Z)
         release = (*target[:2], target[2] + self.RELEASE_GAP + offset)
         yield Waypoint(pos=above, euler=carry, gripper=CLOSE, tol=0.01, rot_tol_deg=6.0)

@@ -200,6 +200,16 @@ class BulletWorld(Uncopyable):
         for _ in range(self.substeps):
             sim.stepSimulation()
 
+    def draw_object_scale(self) -> float:
+        """The size factor of the next movable object a task builds: 1 (its nominal size).
+
+        A task calls it once per movable object before building it and builds, places and judges that
+        object at its nominal size times the factor (mass times the factor cubed), so a perturbation
+        that varies object sizes (:meth:`hitld_gym.envs.perturb.EpisodePerturbation.object_variants`)
+        replaces this method for the task's build and the whole task follows.
+        """
+        return 1.0
+
     def add_body(
         self,
         parts: Sequence[Primitive],
