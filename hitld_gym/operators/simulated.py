@@ -13,10 +13,7 @@ What the operator knows and what it does:
   that mode still does at least ``STAY_SHARE`` of the wanted motion, then pays a mode-switch time
   (no input) and presses the mode button. Where turning the hand changes what the sticks do (Point
   and Go: the sweep turns the pointing direction), it also steers: it turns the way that makes the
-  wanted translation reachable ("point, then go"), keeps turning the way it started unless the other
-  way is clearly better, and near a sub-goal takes out a sideways error by tacking (a turn just large
-  enough for a short run to cover the error, ``TACK_LEAD_M``) instead of turning square to it and
-  all the way back. Orientation comes first, with the hand still,
+  wanted translation reachable ("point, then go"). Orientation comes first, with the hand still,
   when the hand is turned far from what the plan needs (``TURN_FIRST_DEG``, once within
   ``TURN_FIRST_M`` of the sub-goal); otherwise it is fine-tuned near the sub-goal (``NEAR_M``), as
   people fix orientation at the object.
@@ -293,17 +290,10 @@ class SimulatedOperator:
     TURN_FIRST_M = 0.15
     #: ... and keep turning until within this (degrees).
     TURN_DONE_DEG = 8.0
-    #: Near the waypoint (within ``NEAR_M``) a sideways error is taken out by tacking: turning just
-    #: far enough that this much travel (m) along the new pointing direction covers it, which is
-    #: quicker than pointing square to it and turning all the way back.
-    TACK_LEAD_M = 0.02
-    #: The smallest tacking turn it bothers with (degrees).
-    TACK_MIN_DEG = 5.0
+    #: At the waypoint, the largest turn made for a correction, as a fraction of 90 degrees.
+    NEAR_TURN = 0.5
     #: Steering gain (deflection per rad of turn still to go, at full wanted speed).
     STEER_GAIN = 2.0
-    #: Once turning one way to point at a sub-goal, it turns the other way only if that leaves less
-    #: than this share of the wanted translation's square out of reach than the way it is turning.
-    STEER_SWITCH_SHARE = 0.25
     #: A mode axis is involved in a rotation when it carries this share of the largest deflection.
     INVOLVED_SHARE = 0.25
     #: A wrong first choice of a roll axis (about base x) is this many times as likely.
@@ -388,7 +378,6 @@ class SimulatedOperator:
         self._in_position = False
         self._careful = 1.0
         self._turning = False
-        self._steer_sign = 0.0
         self._blocked_s = 0.0
         self._closed_z: float | None = None
         self._looked = False
@@ -416,7 +405,6 @@ class SimulatedOperator:
         wp = self.expert._current
         if wp is not self._waypoint:
             self._waypoint = wp
-            self._steer_sign = 0.0
             self._progress_at = base.time_s
             if wp is not None:  # look at the new sub-goal and decide how to go about it
                 self.paces += 1
@@ -698,8 +686,6 @@ class SimulatedOperator:
         axes, res = _least_squares(matrix, wanted)
         lin = wanted[:3]
         size = float(np.linalg.norm(lin))
-        if self._in_position:
-            self._steer_sign = 0.0
         if size == 0.0 or self._in_position or not np.any(matrix[:3]):
             return axes, res
         now = _residual(matrix[:3], lin)
@@ -709,8 +695,6 @@ class SimulatedOperator:
         if turn is None:
             return axes, res
         i, angle, after = turn
-        if mode == self.interface.mode:
-            self._steer_sign = float(np.sign(angle))
         limit = self.params.speed * self._careful
         steer = float(np.clip(self.STEER_GAIN * angle, -limit, limit))
         if now > 0.5 * size**2:
@@ -722,19 +706,11 @@ class SimulatedOperator:
     def _best_turn(
         self, mode: str, matrix: np.ndarray, lin: np.ndarray, now: float
     ) -> tuple[int, float, float] | None:
-        """(axis, deflection-signed angle, residual after) of the best imagined turn, or None.
-
-        Once it is turning one way (``_steer_sign``) it keeps to that way unless the other way is
-        clearly better (by ``STEER_SWITCH_SHARE`` of the wanted translation): a person who has started
-        to point the hand one way round does not reverse at every small change in the goal's bearing.
-        """
+        """(axis, deflection-signed angle, residual after) of the best imagined turn, or None."""
         rot = self._predicted_pose()[1]
-        max_turn = np.radians(90.0)
-        if self._distance < self.NEAR_M:
-            sideways_m = self._distance * np.sqrt(now / float(lin @ lin))
-            max_turn = max(np.radians(self.TACK_MIN_DEG), np.arctan2(sideways_m, self.TACK_LEAD_M))
+        # Near the waypoint people turn less far for a small correction (they tack instead).
+        max_turn = np.radians(90.0) * min(1.0, max(self.NEAR_TURN, self._distance / self.NEAR_M))
         best: tuple[int, float, float] | None = None
-        same_way: tuple[int, float, float] | None = None
         robot = self.interface.unwrapped.robot
         q = robot.joint_positions()
         jac_pinv = np.linalg.pinv(robot.jacobian())
@@ -757,18 +733,8 @@ class SimulatedOperator:
                         continue
                 turned = Rotation.from_rotvec(axis / norm * angle) * rot
                 res = _residual(self.interface.motion_matrix(mode, turned.as_quat())[:3], lin)
-                if res >= 0.9 * now:
-                    continue
-                if best is None or res < best[2] - 1e-9:
+                if res < 0.9 * now and (best is None or res < best[2] - 1e-9):
                     best = (i, angle / norm, res)
-                if angle * self._steer_sign > 0 and (same_way is None or res < same_way[2] - 1e-9):
-                    same_way = (i, angle / norm, res)
-        if (
-            same_way is not None
-            and best is not None
-            and same_way[2] <= best[2] + self.STEER_SWITCH_SHARE * float(lin @ lin)
-        ):
-            return same_way
         return best
 
     def _deadband(self, axes: np.ndarray) -> np.ndarray:
