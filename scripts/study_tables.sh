@@ -9,12 +9,14 @@
 #   scripts/study_tables.sh sweep       # the sensitivity sweeps and docs/img/study_sweep.png
 #   scripts/study_tables.sh all         # all of the above, in that order
 #
-# WORKERS (default 2) sets the worker processes. Each stage prints the command it runs. Timings
+# WORKERS (default 2) sets the worker processes; SWEEP_PARTICIPANTS (default 4) the participants of
+# each sweep value (1 trial each). Each stage prints the command it runs. Timings
 # depend on the machine: the numbers in the docs say which one made them.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 BIN=${BIN:-.venv/bin}
 WORKERS=${WORKERS:-2}
+SWEEP_PARTICIPANTS=${SWEEP_PARTICIPANTS:-4}
 run() { echo "+ $*" >&2; "$@"; }
 
 demo() {
@@ -33,10 +35,10 @@ compare() {
     run "$BIN/python" -m hitld_gym.study.validation out/study --calibrated-on cartesian
 }
 sweep() {
-    run "$BIN/hitld" study --participants 4 --trials 1 --set eps=0.1,0.25,0.4 --workers "$WORKERS" \
-        --out out/sweep_eps --overwrite --no-progress
-    run "$BIN/hitld" study --participants 4 --trials 1 --set switch_s=0.5,1.0,1.5 --workers "$WORKERS" \
-        --out out/sweep_switch --overwrite --no-progress
+    run "$BIN/hitld" study --participants "$SWEEP_PARTICIPANTS" --trials 1 --set eps=0.1,0.25,0.4 \
+        --workers "$WORKERS" --out out/sweep_eps --overwrite --no-progress
+    run "$BIN/hitld" study --participants "$SWEEP_PARTICIPANTS" --trials 1 --set switch_s=0.5,1.0,1.5 \
+        --workers "$WORKERS" --out out/sweep_switch --overwrite --no-progress
     mkdir -p docs/img
     run "$BIN/python" -m hitld_gym.study.sweep out/sweep_eps out/sweep_switch --out docs/img/study_sweep.png
 }
