@@ -4,6 +4,9 @@ experts reading the real sizes), and that leave the nominal episode untouched wh
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import ExitStack, contextmanager
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -34,9 +37,15 @@ NOMINAL_HEIGHT = {
 }
 
 
-def make(env_id: str, spread: float = 0.0, **kwargs) -> HITLDSimEnv:
-    perturbations = {"object_scale": spread} if spread else None
-    return gym.make(env_id, perturbations=perturbations, **kwargs).unwrapped
+@contextmanager
+def make(env_id: str, spread: float | None = None, **kwargs) -> Iterator[HITLDSimEnv]:
+    """The unwrapped env with ``object_scale=spread`` (None: no perturbations at all), closed after."""
+    perturbations = None if spread is None else {"object_scale": spread}
+    env = gym.make(env_id, perturbations=perturbations, **kwargs).unwrapped
+    try:
+        yield env
+    finally:
+        env.close()
 
 
 def extents(env: HITLDSimEnv) -> np.ndarray:
@@ -53,11 +62,11 @@ def masses(env: HITLDSimEnv) -> np.ndarray:
 
 def test_off_is_the_nominal_episode() -> None:
     """s = 0 gives the default env's observations, bit for bit, at reset and along the expert's run."""
-    envs = [
-        gym.make("HITLD/UnstackCubes-v0", obs_mode="pointcloud", **kwargs).unwrapped
-        for kwargs in ({}, {"perturbations": {"object_scale": 0.0}})
-    ]
-    try:
+    with ExitStack() as stack:
+        envs = [
+            stack.enter_context(make("HITLD/UnstackCubes-v0", spread, obs_mode="pointcloud"))
+            for spread in (None, 0.0)
+        ]
         runs = []
         for env in envs:
             obs, _ = env.reset(seed=4)
@@ -71,15 +80,11 @@ def test_off_is_the_nominal_episode() -> None:
             for key in a:
                 np.testing.assert_array_equal(a[key], b[key])
         assert envs[1].task.cube_sizes == [envs[1].task.CUBE_SIZE] * 3
-    finally:
-        for env in envs:
-            env.close()
 
 
 @pytest.mark.parametrize("env_id", sorted(MOVABLE))
 def test_sizes_vary_per_body_within_the_spread_and_per_seed(env_id: str) -> None:
-    nominal, scaled = make(env_id, obs_mode="state"), make(env_id, SPREAD, obs_mode="state")
-    try:
+    with make(env_id, obs_mode="state") as nominal, make(env_id, SPREAD, obs_mode="state") as scaled:
         nominal.reset(seed=0)
         reference, reference_mass = extents(nominal), masses(nominal)
         runs = {}
@@ -97,27 +102,20 @@ def test_sizes_vary_per_body_within_the_spread_and_per_seed(env_id: str) -> None
         # The same seed draws the same sizes; another seed other sizes.
         np.testing.assert_array_equal(ext, again)
         assert not np.allclose(runs[5][0][0][:, 2], ext[:, 2], atol=1e-3)
-    finally:
-        nominal.close()
-        scaled.close()
 
 
 def test_each_cube_gets_its_own_size() -> None:
-    env = make("HITLD/UnstackCubes-v0", SPREAD, obs_mode="state")
-    try:
+    with make("HITLD/UnstackCubes-v0", SPREAD, obs_mode="state") as env:
         env.reset(seed=3)
         sizes = env.task.cube_sizes
         assert len(set(sizes)) == 3
         np.testing.assert_allclose(extents(env)[:, 2], sizes, atol=1e-4)
-    finally:
-        env.close()
 
 
 @pytest.mark.parametrize("env_id", sorted(MOVABLE))
 def test_scaled_objects_rest_on_the_table_after_reset(env_id: str) -> None:
     """Neither sunk into the table nor floating; a cube stands on the real top of the cube below."""
-    env = make(env_id, MAX_OBJECT_SCALE, obs_mode="state")
-    try:
+    with make(env_id, MAX_OBJECT_SCALE, obs_mode="state") as env:
         for seed in (0, 1, 2):
             env.reset(seed=seed)
             sim = env.world.sim
@@ -127,34 +125,26 @@ def test_scaled_objects_rest_on_the_table_after_reset(env_id: str) -> None:
                 assert lo[2] == pytest.approx(support, abs=2e-3)
                 assert np.linalg.norm(sim.getBaseVelocity(body)[0]) < 5e-3
                 support = hi[2]
-    finally:
-        env.close()
 
 
 @pytest.mark.parametrize("env_id", sorted(MOVABLE))
 def test_the_expert_solves_size_variants(env_id: str) -> None:
-    env = make(env_id, SPREAD, obs_mode="state")
-    try:
+    with make(env_id, SPREAD, obs_mode="state") as env:
         for seed in (0, 5, 9):  # first factors 1.13, 0.97 and 0.93
             info = run_expert(env, seed)
             assert info["is_success"], (seed, info)
-    finally:
-        env.close()
 
 
 @pytest.mark.parametrize("env_id", sorted(MOVABLE))
 @pytest.mark.parametrize("factor", [1 - MAX_OBJECT_SCALE, 1 + MAX_OBJECT_SCALE])
 def test_the_expert_solves_the_ends_of_the_range(env_id: str, factor: float) -> None:
     """Every movable object at the smallest (or largest) size the perturbation allows."""
-    env = make(env_id, obs_mode="state")
-    env.world.draw_object_scale = lambda: factor  # every draw at one end of the range
-    try:
+    with make(env_id, obs_mode="state") as env:
+        env.world.draw_object_scale = lambda: factor  # every draw at one end of the range
         env.reset(seed=5)
         assert extents(env)[0, 2] == pytest.approx(factor * NOMINAL_HEIGHT[env_id], abs=1e-4)
         info = run_expert(env, 5)
         assert info["is_success"], info
-    finally:
-        env.close()
 
 
 @pytest.mark.parametrize("bad", [-0.05, MAX_OBJECT_SCALE + 0.01, float("nan"), "0.1"])
