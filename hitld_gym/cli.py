@@ -19,6 +19,7 @@ from hitld_gym.cliargs import (
     non_negative_int,
     parallel_settings,
     positive_int,
+    resolution_arg,
     task_arg,
 )
 from hitld_gym.parallel import BackendUnavailableError
@@ -106,6 +107,19 @@ def cmd_demo(args: argparse.Namespace) -> None:
     print(f"wrote {out / 'reach.png'}")
 
 
+_CAMERA_RESOLUTION: dict[str, Any] = {
+    "type": resolution_arg,
+    "metavar": "WxH",
+    "help": "render the task's camera at W x H pixels (same pose and field of view; default: the "
+    "task's own); fewer pixels render faster and give fewer points to sample",
+}
+
+
+def _camera_kwargs(args: argparse.Namespace) -> dict[str, Any]:
+    """The env keyword for ``--camera-resolution`` (none when it is not given)."""
+    return {} if args.camera_resolution is None else {"camera_resolution": args.camera_resolution}
+
+
 def cmd_eval(args: argparse.Namespace) -> None:
     from hitld_gym import methods
     from hitld_gym.evaluation import evaluate
@@ -121,6 +135,7 @@ def cmd_eval(args: argparse.Namespace) -> None:
             raise UsageError(str(exc)) from None
     parallel = parallel_settings(args)
     policy = load_policy(args.policy, args.task) if methods.get(args.assist).needs_policy else None
+    env_kwargs = _camera_kwargs(args)
     result = evaluate(
         args.task,
         args.operator,
@@ -131,7 +146,9 @@ def cmd_eval(args: argparse.Namespace) -> None:
         policy_every=args.policy_every,
         progress=not args.json,
         **parallel,
+        **env_kwargs,
     )
+    result["env_kwargs"] = {k: list(v) for k, v in env_kwargs.items()}
     _emit(result, args.json, args.out)
     if args.video or args.rerun:
         _replay_first_episode(args, policy)
@@ -154,6 +171,7 @@ def _replay_first_episode(args: argparse.Namespace, policy: Any) -> None:
         args.policy_every,
         obs_mode="pointcloud",
         render_mode="rgb_array" if args.video else None,
+        **_camera_kwargs(args),
     )
     act = expert_act_fn(env)
     try:
@@ -275,7 +293,7 @@ def cmd_bench(args: argparse.Namespace) -> None:
     elif args.what == "loop":
         from hitld_gym.bench.loop import format_report, run_loop_benchmark
 
-        result = run_loop_benchmark(args.env_id, args.ticks)
+        result = run_loop_benchmark(args.env_id, args.ticks, camera_resolution=args.camera_resolution)
     else:
         from hitld_gym.bench.policy import format_report, run_policy_benchmark
 
@@ -337,6 +355,7 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument(
         "--seed", type=non_negative_int, default=0, help="first seed (default 0); episode i uses seed + i"
     )
+    ev.add_argument("--camera-resolution", **_CAMERA_RESOLUTION)
     add_parallel_arguments(ev, what="episodes")
     ev.add_argument("--json", action="store_true", help="print the result as JSON, per-episode rows included")
     ev.add_argument("--out", help="also write the JSON result to this file")
@@ -517,6 +536,7 @@ def build_parser() -> argparse.ArgumentParser:
     bench_loop.add_argument(
         "--ticks", type=positive_int, default=400, help="control ticks per setting (default 400)"
     )
+    bench_loop.add_argument("--camera-resolution", **_CAMERA_RESOLUTION)
     bench_loop.add_argument("--json", nargs="?", const="-", metavar="PATH", help=json_help)
     bench_loop.set_defaults(func=cmd_bench)
 

@@ -25,6 +25,7 @@ __all__ = [
     "parallel_settings",
     "positive_float",
     "positive_int",
+    "resolution_arg",
     "task_arg",
 ]
 
@@ -62,6 +63,14 @@ def positive_int(text: str) -> int:
     if value < 1:
         raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
     return value
+
+
+def resolution_arg(text: str) -> tuple[int, int]:
+    """``WxH`` (e.g. ``160x120``) -> ``(W, H)``, both positive integers."""
+    parts = text.lower().split("x")
+    if len(parts) != 2 or not all(p.strip().isdigit() and int(p) > 0 for p in parts):
+        raise argparse.ArgumentTypeError(f"must be WIDTHxHEIGHT in pixels, e.g. 160x120, got {text!r}")
+    return int(parts[0]), int(parts[1])
 
 
 def task_arg(text: str) -> str:

@@ -132,3 +132,50 @@ def test_reset_from_the_saved_scene_equals_a_fresh_world(env_id: str, make_env) 
         obs_a, *_ = fresh.step(expert_a.act().action)
         obs_b, *_ = reused.step(expert_b.act().action)
     assert reused.unwrapped.world.sim.getNumBodies() == fresh.unwrapped.world.sim.getNumBodies()
+
+
+def test_camera_resolution_keeps_the_view_and_unprojects_onto_the_same_surfaces(make_env) -> None:
+    full = make_env("HITLD/UnstackCubes-v0").unwrapped
+    low = make_env("HITLD/UnstackCubes-v0", camera_resolution=(128, 96)).unwrapped
+    for env in (full, low):
+        env.reset(seed=5)
+    a, b = full.camera.read(), low.camera.read()
+    assert b.depth.shape == (96, 128) and a.depth.shape == (192, 256)
+    np.testing.assert_array_equal(a.extrinsics, b.extrinsics)
+    # Same pose and vertical field of view: the focal length scales with the pixel count.
+    assert b.intrinsics.fy == pytest.approx(a.intrinsics.fy / 2)
+    cloud_a = full.point_cloud()
+    crop_a = full.pipeline.counts["cropped"]
+    cloud_b = low.point_cloud()
+    assert low.pipeline.counts["cropped"] < crop_a / 3
+    # Every low-resolution point lies on a surface the full render sees: within a full pixel's
+    # footprint (about 3 mm here) of its nearest full-resolution point.
+    from scipy.spatial import cKDTree
+
+    gap, _ = cKDTree(cloud_a[:, :3]).query(cloud_b[:, :3])
+    assert np.percentile(gap, 95) < 0.006
+    assert low.observation_space["point_cloud"].shape == full.observation_space["point_cloud"].shape
+
+
+@pytest.mark.parametrize("bad", [(128,), (128, 96, 3), "128x96", (0, 96), (128.5, 96)])
+def test_camera_resolution_is_validated(bad: object) -> None:
+    from hitld_gym.sim.camera import CameraConfig
+
+    with pytest.raises(ValueError, match=r"resolution|width and height"):
+        CameraConfig().with_resolution(bad)  # type: ignore[arg-type]
+
+
+def test_eval_and_bench_loop_take_a_camera_resolution(capsys: pytest.CaptureFixture[str]) -> None:
+    import json
+
+    from hitld_gym.cli import main
+
+    assert main(["bench", "loop", "--ticks", "4", "--camera-resolution", "128x96", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["every_1"]["camera_resolution"] == [128, 96]
+    assert main(["eval", "reach", "--episodes", "1", "--camera-resolution", "96x72", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["env_kwargs"] == {"camera_resolution": [96, 72]}
+    with pytest.raises(SystemExit) as exc:
+        main(["eval", "reach", "--camera-resolution", "96by72"])
+    assert exc.value.code == 2
+    assert "WIDTHxHEIGHT" in capsys.readouterr().err

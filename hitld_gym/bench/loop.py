@@ -61,9 +61,11 @@ class _Clock:
         return timed
 
 
-def _run(env_id: str, policy: Any, every: int, ticks: int, seed: int) -> tuple[dict[str, Any], list[float]]:
+def _run(
+    env_id: str, policy: Any, every: int, ticks: int, seed: int, env_kwargs: dict[str, Any]
+) -> tuple[dict[str, Any], list[float]]:
     """`ticks` control ticks of the assisted loop (episodes back to back from `seed`), timed by stage."""
-    env = make_assisted_env(env_id, "hitld", policy, every)
+    env = make_assisted_env(env_id, "hitld", policy, every, **env_kwargs)
     base = env.unwrapped
     clock = _Clock()
     original_predict = policy.predict
@@ -110,6 +112,7 @@ def _run(env_id: str, policy: Any, every: int, ticks: int, seed: int) -> tuple[d
         "ticks": done,
         "episodes": episodes,
         "ticks_per_s": done / total,
+        "camera_resolution": [base.camera.config.width, base.camera.config.height],
         "predictions": clock.calls["policy"],
         "camera_reads": clock.calls["render"],
         "ms": {stage: 1000.0 * spent[stage] / done for stage in STAGES},
@@ -118,9 +121,15 @@ def _run(env_id: str, policy: Any, every: int, ticks: int, seed: int) -> tuple[d
 
 
 def run_loop_benchmark(
-    env_id: str = "HITLD/UnstackCubes-v0", ticks: int = 400, seed: int = 0
+    env_id: str = "HITLD/UnstackCubes-v0",
+    ticks: int = 400,
+    seed: int = 0,
+    camera_resolution: tuple[int, int] | None = None,
 ) -> dict[str, Any]:
     """Ticks/s and the per-tick breakdown at policy_every 1 and 4, with the bundled policy.
+
+    ``camera_resolution`` renders the task's camera at (width, height) instead of its own (the env's
+    ``camera_resolution``); the result names the resolution used.
 
     Returns ``{"every_1": {"ticks_per_s", "ms": {stage: ms per tick}, "predictions", "camera_reads",
     ...}, "every_4": {...},
@@ -132,6 +141,7 @@ def run_loop_benchmark(
     if ticks < 1:
         raise ValueError(f"ticks must be >= 1, got {ticks}")
     policy = OrientationDiffusionPolicy.load(pretrained_path(env_id))
+    env_kwargs = {} if camera_resolution is None else {"camera_resolution": tuple(camera_resolution)}
     result: dict[str, Any] = {
         "env_id": env_id,
         "machine": f"{platform.machine()}, {platform.processor() or 'cpu'}, {os.cpu_count()} cores",
@@ -141,7 +151,7 @@ def run_loop_benchmark(
     }
     predictions: list[float] = []
     for every in (1, 4):
-        result[f"every_{every}"], times = _run(env_id, policy, every, ticks, seed)
+        result[f"every_{every}"], times = _run(env_id, policy, every, ticks, seed, env_kwargs)
         predictions += times
     result["policy_ms_median"] = 1000.0 * float(np.median(predictions))
     result["load_average_after"] = list(os.getloadavg())
@@ -151,7 +161,8 @@ def run_loop_benchmark(
 def format_report(r: dict[str, Any]) -> str:
     """Human-readable table of a :func:`run_loop_benchmark` result (rounded; the JSON keeps all digits)."""
     lines = [
-        f"{r['env_id']}  ({r['machine']}; torch threads {r['torch_threads']}, policy threads "
+        f"{r['env_id']} at {'x'.join(map(str, r['every_1']['camera_resolution']))} px  "
+        f"({r['machine']}; torch threads {r['torch_threads']}, policy threads "
         f"{r['policy_threads']}; load average {r['load_average_before'][0]:.2f} -> "
         f"{r['load_average_after'][0]:.2f})",
         f"{'':12}" + "".join(f"{stage:>11}" for stage in ("ticks/s", *STAGES)),

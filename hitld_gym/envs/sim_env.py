@@ -48,6 +48,9 @@ class HITLDSimEnv(HITLDEnvBase):
         limits: hard safety limits; defaults to the arm's caps and the task's workspace.
         orientation_gain, max_assist_angular_speed: the orientation channel's P controller.
         camera: overrides the task's camera (pose, fov, resolution).
+        camera_resolution: (width, height) to render the camera at, keeping its pose and vertical field
+            of view (the intrinsics follow): fewer pixels render faster and give fewer points to sample
+            (README, "Measured performance", compares the closed loop at 128 x 96 with the default).
         num_points: points per cloud after farthest point sampling.
         policy_every: refresh the cloud every k control ticks (the rate of the policy that sees it;
             k > 1 lets a slower policy run against the 40 Hz loop without rendering on every tick).
@@ -73,6 +76,7 @@ class HITLDSimEnv(HITLDEnvBase):
         orientation_gain: float = 0.05,
         max_assist_angular_speed: float = GEN3_LITE.assist_angular_speed,
         camera: CameraConfig | None = None,
+        camera_resolution: tuple[int, int] | None = None,
         num_points: int = 2048,
         policy_every: int = 1,
         render_size: tuple[int, int] = (480, 360),
@@ -108,6 +112,8 @@ class HITLDSimEnv(HITLDEnvBase):
         }
         self.world = BulletWorld(physics_hz=physics_hz, control_hz=control_hz, gui=render_mode == "human")
         camera = camera or task.camera
+        if camera_resolution is not None:
+            camera = camera.with_resolution(camera_resolution)
         self.perturbations = Perturbations.coerce(perturbations, depth_noise)
         #: The camera at its nominal pose; ``self.camera`` is what is read this episode (perturbed or not).
         self.nominal_camera = SimCamera(self.world.sim, camera)

@@ -11,6 +11,7 @@ at z = 0).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
@@ -65,6 +66,14 @@ class CameraConfig:
             raise ValueError(f"width and height must be positive integers, got {self.width} x {self.height}")
         if not (0.0 < self.near < self.far and math.isfinite(self.far)):
             raise ValueError(f"need 0 < near < far < inf, got near={self.near}, far={self.far}")
+
+    def with_resolution(self, size: Sequence[int]) -> CameraConfig:
+        """The same camera (pose, vertical field of view, clipping planes) rendering ``(width, height)``
+        pixels; its intrinsics follow from the field of view, so every pixel still unprojects onto the
+        surface it sees."""
+        if isinstance(size, str) or len(size) != 2:
+            raise ValueError(f"a resolution is (width, height), got {size!r}")
+        return replace(self, width=size[0], height=size[1])
 
 
 class SimCamera(DepthCamera):
