@@ -16,7 +16,10 @@ What the operator knows and what it does:
   wanted translation reachable ("point, then go"). Orientation comes first, with the hand still,
   when the hand is turned far from what the plan needs (``TURN_FIRST_DEG``, once within
   ``TURN_FIRST_M`` of the sub-goal); otherwise it is fine-tuned near the sub-goal (``NEAR_M``), as
-  people fix orientation at the object.
+  people fix orientation at the object. Where the travelling mode turns the hand about one axis
+  (Point and Go's sweep: the vertical), it sees the error as the yaw about that axis and the tilt
+  left over (twist and swing) and turns each about its own axis, as a person levels a hand
+  whichever way it points.
 * **When the hand is not its own to turn** (HITL-D, oracle, none: ``interface.turns_hand()`` is
   False) it drives translation and the gripper only, and waits for the orientation to settle before
   grasping or releasing: the expert's ``owns_orientation=False`` mode.
@@ -628,8 +631,7 @@ class SimulatedOperator:
         if np.linalg.norm(rot_error) <= self.TOL_FRACTION * np.radians(wp.rot_tol_deg):
             self._turning = False
             return wanted
-        travel = self._travel_part(rot_error)
-        other = rot_error - travel
+        travel, other = self._split_rotation(rot_error)
         other_deg = float(np.degrees(np.linalg.norm(other)))
         if other_deg > self.TURN_FIRST_DEG and dist < self.TURN_FIRST_M:
             self._turning = True
@@ -645,14 +647,34 @@ class SimulatedOperator:
             wanted[3:] = _cap(p.rot_gain * turn / self._w_max, p.speed)
         return wanted
 
-    def _travel_part(self, rot_error: np.ndarray) -> np.ndarray:
-        """The part of ``rot_error`` that the travelling mode (the interface's first) can turn."""
+    def _split_rotation(self, rot_error: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``rot_error`` (a rotation vector, base frame) split into (the part the travelling mode,
+        the interface's first, can turn; the rest).
+
+        Where the travelling mode turns the hand about one axis (Point and Go's sweep: the
+        vertical) the split is the twist about that axis and the swing left over (``error = twist *
+        swing``), so the rest is the hand's true tilt, and turning about it reduces the tilt
+        whatever the yaw error: splitting the rotation vector itself would overstate the tilt and
+        turn its axis by half the yaw error (59 degrees with the yaw 118 degrees off), so that
+        nudging it tilts the hand sideways. Otherwise the rotation vector is projected onto the
+        axes the travelling mode turns about (none for Cartesian: all of it is the rest).
+        """
         angular = self.interface.motion_matrix(self.interface.modes[0])[3:]
         if not np.any(angular):
-            return np.zeros(3)
+            return np.zeros(3), rot_error
         basis, values, _ = np.linalg.svd(angular, full_matrices=False)
         basis = basis[:, values > 1e-9]
-        return basis @ (basis.T @ rot_error)
+        if basis.shape[1] != 1:
+            travel = basis @ (basis.T @ rot_error)
+            return travel, rot_error - travel
+        axis = basis[:, 0]
+        error = Rotation.from_rotvec(rot_error)
+        x, y, z, w = error.as_quat()
+        along = float(np.dot([x, y, z], axis))
+        if abs(along) < 1e-12 and abs(w) < 1e-12:  # a half turn about a perpendicular axis: no twist
+            return np.zeros(3), rot_error
+        twist = Rotation.from_quat([*(along * axis), w])
+        return twist.as_rotvec(), (twist.inv() * error).as_rotvec()
 
     def _stick(self, wanted: np.ndarray) -> np.ndarray | None:
         """Deflections for the current mode, or None when the participant decides to switch mode."""
