@@ -18,7 +18,13 @@ from hitld_gym.perception import (
     depth_to_points,
     farthest_point_sample,
 )
-from hitld_gym.perception.pointcloud import fit_support_plane, level_support_plane, remove_support_plane
+from hitld_gym.perception.pointcloud import (
+    fit_support_plane,
+    flying_pixels,
+    level_support_plane,
+    remove_sparse_points,
+    remove_support_plane,
+)
 from hitld_gym.sim.camera import CameraConfig, SimCamera
 
 BOX_HALF = np.array([0.05, 0.04, 0.03])
@@ -176,7 +182,7 @@ def test_pipeline_on_rendered_scene(scene: tuple[BulletClient, int, int]) -> Non
     assert np.all(cloud[:, :3] <= np.float32([0.6, 0.25, 0.2]))
     assert np.all((cloud[:, 3:] >= 0) & (cloud[:, 3:] <= 1))
     assert len(np.unique(cloud, axis=0)) == 512
-    assert set(pipe.timings) == {"unproject", "table", "crop", "sample", "total"}
+    assert set(pipe.timings) == {"flying", "unproject", "table", "crop", "sample", "total"}
     assert all(v >= 0 for v in pipe.timings.values())
     assert pipe.counts["unprojected"] == np.count_nonzero(depth > 0)
     assert pipe.counts["unprojected"] > pipe.counts["cropped"] > 512 and pipe.counts["sampled"] == 512
@@ -403,7 +409,14 @@ def test_fps_of_no_points_is_zeros() -> None:
     k = CameraIntrinsics.from_fov(8, 6, 60.0)
     cloud = pipe(np.zeros((6, 8)), None, k, np.eye(4))
     assert cloud.shape == (64, 6) and not cloud.any()
-    assert pipe.counts == {"unprojected": 0, "above_table": 0, "cropped": 0, "sampled": 64}
+    assert pipe.counts == {
+        "flying": 0,
+        "unprojected": 0,
+        "above_table": 0,
+        "cropped": 0,
+        "sparse": 0,
+        "sampled": 64,
+    }
 
 
 # ---------------------------------------------------------------------------------------- support plane
@@ -582,6 +595,228 @@ def test_table_removal_under_d435_noise() -> None:
             assert np.mean(with_stage[:, 2] < 0.005) < 0.05
     finally:
         env.close()
+
+
+# ------------------------------------------------------------------------------------------ flying pixels
+
+_K = CameraIntrinsics.from_fov(256, 192, 55.0)  # the tasks' camera
+
+
+def _plane_depth(normal: np.ndarray, distance: float) -> np.ndarray:
+    """Exact depth image (m, along the optical axis) of the plane ``normal . p = distance`` (camera frame)."""
+    u = (np.arange(_K.width) + 0.5 - _K.cx) / _K.fx
+    v = (np.arange(_K.height) + 0.5 - _K.cy) / _K.fy
+    rays = np.stack(np.broadcast_arrays(u[None, :], v[:, None], 1.0), axis=-1)
+    return (distance / (rays @ normal)).astype(np.float32)
+
+
+def _step_scene() -> np.ndarray:
+    """A foreground at 0.50 m on the left (a vertical edge at column 128) before a background at 0.70 m."""
+    depth = np.full(_K.shape, 0.70, np.float32)
+    depth[:, :128] = 0.50
+    return depth
+
+
+def test_flying_pixels_between_two_surfaces_are_found() -> None:
+    """Edge pixels moved 20-80 % of the way across a 20 cm edge (lone, and in pairs down the edge, 1 cm
+    apart) are flying; the edge's own pixels on either side, and everything else, are not."""
+    depth = _step_scene()
+    assert not flying_pixels(depth).any()  # a perfect edge: each edge pixel is on one of the two sides
+    fractions = np.linspace(0.2, 0.8, 16)
+    rows = np.arange(10, 10 + 10 * len(fractions), 10)
+    for row, f in zip(rows, fractions, strict=True):
+        depth[row, 127] = 0.50 + f * 0.20  # the foreground's edge pixel flies ...
+    depth[rows[::2] + 1, 127] = depth[rows[::2], 127] + 0.01  # ... and, every other time, the one below
+    truth = np.zeros(_K.shape, bool)
+    truth[rows, 127] = True
+    truth[rows[::2] + 1, 127] = True
+    np.testing.assert_array_equal(flying_pixels(depth), truth)
+    # Either side of the edge: a background pixel that flew towards the foreground.
+    depth = _step_scene()
+    depth[50, 128] = 0.62
+    assert np.argwhere(flying_pixels(depth)).tolist() == [[50, 128]]
+
+
+def test_flying_pixels_next_to_a_hole_are_found() -> None:
+    """The stereo occlusion band leaves no depth just beside the foreground; an edge pixel that flew towards
+    the background the camera lost is behind every surface around it."""
+    depth = _step_scene()
+    depth[:, 128:134] = 0.0  # the band without depth
+    assert not flying_pixels(depth).any()
+    depth[[40, 90], 127] = (0.58, 0.66)
+    assert np.argwhere(flying_pixels(depth)).tolist() == [[40, 127], [90, 127]]
+
+
+@pytest.mark.parametrize("incidence_deg", [0.0, 45.0, 70.0, 80.0, 85.0])
+@pytest.mark.parametrize("azimuth_deg", [0.0, 30.0, 45.0, 100.0])
+def test_flying_pixels_keep_oblique_surfaces_and_their_edges(
+    incidence_deg: float, azimuth_deg: float
+) -> None:
+    """A plane however oblique (up to 85 degrees from the optical axis, its slope in any image direction),
+    cut off by a hole and standing before a far background: none of its pixels is flying."""
+    a, b = np.radians(incidence_deg), np.radians(azimuth_deg)
+    normal = np.array([np.sin(a) * np.cos(b), np.sin(a) * np.sin(b), -np.cos(a)])
+    depth = _plane_depth(-normal, 0.6 * np.cos(a))  # through (0, 0, 0.6), facing the camera
+    depth[(depth <= 0) | (depth > 1.2)] = 1.5  # beyond it: a wall
+    depth[60:100, 60:100] = 0.0  # a hole in it
+    depth[:, 200:] = 2.0  # and a far background on the right
+    assert not flying_pixels(depth).any()
+
+
+def test_flying_pixels_keep_a_noisy_surface() -> None:
+    """D435-like noise (2 mm) on a table seen at 60 degrees: (nearly) every pixel is kept."""
+    rng = np.random.default_rng(0)
+    normal = np.array([0.0, np.sin(np.radians(60.0)), -np.cos(np.radians(60.0))])
+    depth = _plane_depth(-normal, 0.7 * np.cos(np.radians(60.0)))
+    depth = depth + rng.normal(0.0, 0.002, depth.shape).astype(np.float32)
+    assert np.count_nonzero(flying_pixels(depth)) <= 2  # of 49 152
+
+
+def test_flying_pixels_conventions() -> None:
+    """No depth (0, NaN, inf, negative) is never flying and takes no part; the border's neighbourhood is the
+    part inside the image; the input is not modified; bad inputs are refused."""
+    depth = _step_scene()
+    depth[0, 127] = 0.6  # on the border: flying
+    depth[30, 127] = 0.6
+    depth[30, 126] = np.nan  # a neighbour without depth changes nothing
+    depth[31, 128] = np.inf
+    depth[29, 128] = -1.0
+    depth[70, 127] = np.nan
+    before = depth.copy()
+    mask = flying_pixels(depth)
+    assert np.argwhere(mask).tolist() == [[0, 127], [30, 127]]
+    np.testing.assert_array_equal(depth, before)
+    np.testing.assert_array_equal(flying_pixels(depth.astype(np.float64)), mask)
+    assert not flying_pixels(np.zeros((4, 5), np.float32)).any()
+    with pytest.raises(ValueError, match="2-D"):
+        flying_pixels(np.ones((2, 3, 1)))
+    with pytest.raises(ValueError, match="metric"):
+        flying_pixels(np.ones((2, 3), np.uint16))
+    with pytest.raises(ValueError, match="min_gap"):
+        flying_pixels(np.ones((2, 3)), min_gap=-1.0)
+
+
+def test_pipeline_drops_flying_pixels_before_unprojection() -> None:
+    """With ``remove_flying`` the flying pixels' points are gone and nothing else changes; ``counts`` says
+    how many."""
+    depth = _step_scene()
+    depth[10:180:10, 127] = 0.60
+    kwargs = {"box_min": (-1.0, -1.0, 0.0), "box_max": (1.0, 1.0, 1.0), "num_points": _K.width * _K.height}
+    on = PointCloudPipeline(**kwargs, remove_flying=True)
+    off = PointCloudPipeline(**kwargs)
+    with_filter = depth_to_points(depth, _K, np.eye(4), mask=~flying_pixels(depth))
+    assert on.counts == {} and len(with_filter) == depth.size - 17
+    cloud = on(depth, None, _K, np.eye(4))
+    assert on.counts["flying"] == 17 and on.counts["unprojected"] == depth.size - 17
+    np.testing.assert_array_equal(np.unique(cloud, axis=0), np.unique(with_filter, axis=0))
+    assert np.count_nonzero(np.abs(cloud[:, 2] - 0.60) < 1e-6) == 0
+    assert np.count_nonzero(np.abs(off(depth, None, _K, np.eye(4))[:, 2] - 0.60) < 1e-6) > 0
+    mask = np.ones(_K.shape, bool)
+    mask[:, :10] = False  # the caller's mask still applies
+    on(depth, None, _K, np.eye(4), mask=mask)
+    assert on.counts["unprojected"] == depth.size - 17 - 10 * _K.height
+
+
+# ------------------------------------------------------------------------------------------ sparse points
+
+
+def _plane_points(incidence_deg: float, distance: float) -> tuple[np.ndarray, np.ndarray]:
+    """A 60 x 60 pixel patch of a plane through ``(0, 0, distance)`` at ``incidence_deg`` from the optical
+    axis as the tasks' camera sees it (camera-frame points, one per pixel), and its 4 corner pixels' rows."""
+    a = np.radians(incidence_deg)
+    normal = np.array([0.0, np.sin(a), -np.cos(a)])
+    depth = _plane_depth(-normal, distance * np.cos(a))
+    patch = np.zeros(_K.shape, bool)
+    patch[66:126, 98:158] = True
+    return depth_to_points(depth, _K, np.eye(4), mask=patch), np.array([0, 59, 60 * 59, 60 * 60 - 1])
+
+
+@pytest.mark.parametrize(("incidence_deg", "distance"), [(0.0, 0.6), (30.0, 0.6), (45.0, 0.6), (0.0, 1.0)])
+def test_sparse_points_keep_surfaces_and_drop_points_in_mid_air(
+    incidence_deg: float, distance: float
+) -> None:
+    """A surface face on up to 1 m, or at 30-45 degrees at 0.6 m, keeps every point, its straight edges
+    included, but at most its 4 corner pixels (3 image neighbours each: the filter erodes a silhouette's
+    corners once a pixel covers more than 4 mm); points standing 1-5 cm behind it (flying pixels), alone or
+    in pairs 3 mm apart, go."""
+    surface, corners = _plane_points(incidence_deg, distance)
+    surface[:, 3] = np.arange(len(surface))  # which point is which, in the colour column
+    rng = np.random.default_rng(0)
+    stray = surface[rng.choice(len(surface), 40, replace=False)]
+    stray[:, 2] += rng.uniform(0.01, 0.05, 40).astype(np.float32)
+    pairs = stray[:10] + np.float32([0.003, 0.0, 0.0, 0.0, 0.0, 0.0])
+    stray[:, 3] = pairs[:, 3] = -1.0
+    points = np.vstack([surface, stray, pairs])
+    kept = remove_sparse_points(points)
+    assert kept.dtype == points.dtype and np.all(kept[:, 3] >= 0)  # no stray point is left
+    gone = np.setdiff1d(np.arange(len(surface)), kept[:, 3].astype(int))
+    assert set(gone.tolist()) <= set(corners.tolist())
+    np.testing.assert_array_equal(kept, np.delete(surface, gone, axis=0))
+    assert len(remove_sparse_points(points, min_neighbours=0)) == len(points)
+
+
+def test_sparse_points_conventions() -> None:
+    """Row order and extra columns are kept; no points is no points; bad arguments are refused."""
+    surface = _plane_points(0.0, 0.6)[0]
+    shuffled = surface[np.random.default_rng(1).permutation(len(surface))]
+    kept = remove_sparse_points(shuffled)
+    np.testing.assert_array_equal(
+        kept, shuffled[np.isin(shuffled, remove_sparse_points(surface)).all(axis=1)]
+    )
+    assert remove_sparse_points(np.zeros((0, 6), np.float32)).shape == (0, 6)
+    with pytest.raises(ValueError, match="radius"):
+        remove_sparse_points(surface, radius=0.0)
+    with pytest.raises(ValueError, match="min_neighbours"):
+        remove_sparse_points(surface, min_neighbours=-1)
+
+
+def test_pipeline_drops_sparse_points_before_sampling() -> None:
+    """With ``remove_sparse`` the points in mid-air are not in the sampled cloud (without it, farthest point
+    sampling takes every one of them); ``counts["sparse"]`` says how many went."""
+    depth = _step_scene()
+    depth[10:180:10, 127] = 0.60  # flying pixels: alone in mid-air once unprojected
+    kwargs = {"box_min": (-1.0, -1.0, 0.0), "box_max": (1.0, 1.0, 1.0), "num_points": 1024}
+    off = PointCloudPipeline(**kwargs)
+    on = PointCloudPipeline(**kwargs, remove_sparse=True)
+    assert np.count_nonzero(np.abs(off(depth, None, _K, np.eye(4))[:, 2] - 0.60) < 1e-6) == 17
+    cloud = on(depth, None, _K, np.eye(4))
+    assert np.count_nonzero(np.abs(cloud[:, 2] - 0.60) < 1e-6) == 0
+    assert on.counts["sparse"] == 17 and off.counts["sparse"] == 0
+
+
+# ----------------------------------------------------------------------------- sensor stages in the envs
+
+
+@pytest.mark.parametrize("task", _TASKS)
+def test_env_clouds_at_nominal_skip_the_sensor_filters(task: str) -> None:
+    """The hard requirement: with the renderer's exact depth the sensor filters (sparse points, flying
+    pixels) are off, so every env's cloud is the one of the pipeline before them (table removal and
+    levelling only), at reset and on the way; with the sensor model the sparse-point filter is on and
+    takes points."""
+    import gymnasium as gym
+
+    import hitld_gym  # noqa: F401  (registers the envs)
+
+    env = gym.make(f"HITLD/{task}-v0").unwrapped
+    noisy = gym.make(f"HITLD/{task}-v0", depth_noise="d435").unwrapped
+    try:
+        p = env.pipeline
+        before = PointCloudPipeline(p.box_min, p.box_max, p.num_points, remove_table=True, level=True)
+        for seed in (0, 1000, 1001):
+            cloud = env.reset(seed=seed)[0]["point_cloud"]
+            assert not env.pipeline.remove_sparse and not env.pipeline.remove_flying
+            for step in range(9):
+                frame = env.camera.read()
+                expected = before(frame.depth, frame.rgb, frame.intrinsics, frame.extrinsics)
+                np.testing.assert_array_equal(cloud, expected)
+                if step < 8:  # the hand moves: the clouds the policy sees on the way
+                    cloud = env.step(np.array([0.5, 0.3, -0.6, 0.0], np.float32))[0]["point_cloud"]
+            noisy.reset(seed=seed)
+            assert noisy.pipeline.remove_sparse and not noisy.pipeline.remove_flying
+            assert noisy.pipeline.counts["sparse"] > 0
+    finally:
+        env.close()
+        noisy.close()
 
 
 # ---------------------------------------------------------------------------------------------- errors

@@ -90,12 +90,16 @@ class HITLDEnvBase(gym.Env):
         # The table (z = 0 nominally: the arm stands on it) is fitted in every frame, the cloud levelled
         # on it and the table taken out, which a noisy sensor or a bumped camera would otherwise leak
         # into the crop (docs/robustness.md). At nominal the cloud is exactly that of the crop alone.
+        # A depth sensor's sparse points (noise, flying pixels, the fringes of its holes) are dropped after
+        # the crop; the simulated env turns that off for its exact renderings (HITLDSimEnv.reset). The
+        # flying-pixel filter on the depth image stays off: it made Shape Match worse (docs/robustness.md).
         self.pipeline = PointCloudPipeline(
             box_min=np.asarray(crop_box[0]),
             box_max=np.asarray(crop_box[1]),
             num_points=num_points,
             remove_table=True,
             level=True,
+            remove_sparse=True,
         )
         #: The depth camera (None where the env runs without one).
         self.camera: DepthCamera | None = None

@@ -1,4 +1,4 @@
-"""Perception shared by sim and real cameras: depth -> points -> table removal -> crop -> farthest point sampling.
+"""Perception shared by sim and real cameras: depth -> (flying pixels out) -> points -> table removal -> crop -> farthest point sampling.
 
 See :mod:`hitld_gym.perception.pointcloud` for the conventions (frames, pixel centres, units).
 """
@@ -11,6 +11,7 @@ from hitld_gym.perception.pointcloud import (
     depth_to_points,
     farthest_point_sample,
     fit_support_plane,
+    flying_pixels,
     level_support_plane,
     remove_support_plane,
 )
@@ -23,6 +24,7 @@ __all__ = [
     "depth_to_points",
     "farthest_point_sample",
     "fit_support_plane",
+    "flying_pixels",
     "level_support_plane",
     "remove_support_plane",
 ]

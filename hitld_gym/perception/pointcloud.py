@@ -1,5 +1,5 @@
-"""Depth image -> coloured point cloud in the robot base frame -> table removal -> workspace crop -> farthest
-point sampling.
+"""Depth image -> (flying pixels out) -> coloured point cloud in the robot base frame -> table removal ->
+workspace crop -> farthest point sampling.
 
 The policy sees a fixed-size cloud (``num_points`` x 6: xyz in metres in the robot base frame, rgb in
 [0, 1]). The same code serves the simulated camera (``hitld_gym.sim.camera``) and a real depth camera, so
@@ -35,6 +35,7 @@ from dataclasses import dataclass, field, replace
 import fpsample
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.spatial import cKDTree
 
 __all__ = [
     "NO_DISTORTION",
@@ -46,7 +47,9 @@ __all__ = [
     "distort_normalized",
     "farthest_point_sample",
     "fit_support_plane",
+    "flying_pixels",
     "level_support_plane",
+    "remove_sparse_points",
     "remove_support_plane",
     "undistort_normalized",
 ]
@@ -299,6 +302,106 @@ def depth_to_points(
         else:
             np.clip(colours, 0.0, 1.0, out=out[:, 3:], casting="unsafe")
     return out
+
+
+#: The 8 neighbours of a pixel, ``(dv, du)`` (row, column).
+_NEIGHBOURS = tuple((dv, du) for dv in (-1, 0, 1) for du in (-1, 0, 1) if dv or du)
+
+
+def flying_pixels(
+    depth: ArrayLike, min_gap: float = 0.015, min_step: float = 0.005, isolation: float = 0.5
+) -> NDArray[np.bool_]:
+    """The flying pixels of a metric depth image: an ``(H, W)`` boolean mask, True where a pixel's depth is
+    on no surface of its 3x3 neighbourhood but in the gap of a depth edge.
+
+    A stereo camera's matching window straddles a depth edge and reports depths between the foreground and
+    the background (:mod:`hitld_gym.perception.depth_noise`); unprojected, they are points in mid-air
+    beside an object, and farthest point sampling, which favours isolated points, gives them many of its
+    samples. A perfect rendering's edge pixel lies on one of the two surfaces.
+
+    For pixel ``c`` (depth ``z``), over its valid 3x3 neighbourhood: ``m`` and ``M`` are the nearest and the
+    farthest depth (``c`` included), ``step = min(z - m, M - z)`` how far ``z`` is inside the edge, and a
+    valid 8-neighbour *supports* ``c`` when its depth is within ``tol = max(min_gap, isolation * step)`` of
+    ``z``. ``c`` is flying when the neighbourhood spans a depth edge (``M - m > min_gap``), at most one
+    neighbour supports it, and either
+
+    - ``step > min_step``: it lies between a nearer and a farther surface, more than ``min_step`` (m) from
+      both; or
+    - no neighbour supports it and some neighbour has no depth: it flew towards a background the camera
+      lost (the stereo occlusion band beside a foreground edge), so it is nearer or farther than every
+      valid neighbour by more than ``min_gap``.
+
+    A surface keeps its pixels however oblique: along its level line (the image direction in which its
+    depth does not change) one of the 8 neighbours on each side is within 22.5 degrees, so on a plane whose
+    depth changes by ``g`` per pixel two opposite neighbours are within ``sin(22.5 deg) g = 0.38 g`` of
+    ``z``, while ``step >= g``: two supporters (``isolation = 0.5``). A curved surface's rim (a cylinder's
+    silhouette) keeps them along its rim, and a surface's corner or tip has no farther and nearer
+    neighbours both, or a supporter. A flying pixel a fraction ``f`` of the way across an edge of height
+    ``J`` has ``step = min(f, 1 - f) J`` and no supporter, or one (another flying pixel beside it that flew
+    to about the same depth).
+
+    Conventions (as :func:`depth_to_points`): depth along the optical axis, metres; pixels with depth <= 0,
+    NaN or inf are "no measurement", are never flying and take no part in their neighbours' tests; the
+    neighbourhood of a pixel on the image border is the part of it inside the image. A pure function of
+    the image (no state): the same image gives the same mask.
+
+    Args:
+        depth: ``(H, W)`` float depth image (m).
+        min_gap: least depth difference (m) that separates two surfaces (default 15 mm, 8 times the D435's
+            noise at 0.7 m: a flying pixel nearer than that to a surface is hardly off it).
+        min_step: least distance (m) from both sides of an edge for a pixel between them.
+        isolation: ``tol``'s share of ``step`` (see above).
+    """
+    d = np.asarray(depth)
+    if d.ndim != 2:
+        raise ValueError(f"depth must be a 2-D (H, W) image, got shape {d.shape}")
+    if not np.issubdtype(d.dtype, np.floating):
+        raise ValueError(f"depth must be metric (float metres), got dtype {d.dtype}")
+    for name, value in (("min_gap", min_gap), ("min_step", min_step), ("isolation", isolation)):
+        if not (math.isfinite(value) and value >= 0.0):
+            raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+    h, w = d.shape
+    z = d.astype(np.float32, copy=False)
+    with np.errstate(invalid="ignore"):
+        valid = z > 0.0
+    valid &= np.isfinite(z)
+    # Padded copies: for the 3x3 minimum (maximum) the pixels without depth and the border at +inf (-inf);
+    # for the neighbours' tests (padded by 2) those without depth at +inf, the border outside the image NaN,
+    # which neither supports a pixel nor is a hole.
+    low = np.full((h + 2, w + 2), np.inf, dtype=np.float32)
+    np.copyto(low[1:-1, 1:-1], z, where=valid)
+    high = np.full((h + 2, w + 2), -np.inf, dtype=np.float32)
+    np.copyto(high[1:-1, 1:-1], z, where=valid)
+    near = np.full((h + 4, w + 4), np.nan, dtype=np.float32)
+    near[2:-2, 2:-2] = low[1:-1, 1:-1]
+    # 3x3 minimum and maximum, separably: along the rows, then down the columns.
+    row = np.minimum(np.minimum(low[:, :-2], low[:, 1:-1]), low[:, 2:])
+    lo = np.minimum(np.minimum(row[:-2], row[1:-1]), row[2:])
+    row = np.maximum(np.maximum(high[:, :-2], high[:, 1:-1]), high[:, 2:])
+    span = np.maximum(np.maximum(row[:-2], row[1:-1]), row[2:])
+    span -= lo  # -inf or NaN where the neighbourhood has no depth
+    with np.errstate(invalid="ignore"):
+        (idx,) = np.nonzero((valid & (span > min_gap)).ravel())
+    flying = np.zeros(h * w, dtype=bool)
+    if idx.size == 0:
+        return flying.reshape(h, w)
+    centre = z.ravel()[idx]
+    above = centre - lo.ravel()[idx]
+    step = np.minimum(above, span.ravel()[idx] - above)
+    tol = np.maximum(np.float32(min_gap), np.float32(isolation) * step)
+    # The 8 neighbours and the 8 beyond them, one direction a row: offsets in the padded image.
+    stride = w + 4
+    at = (idx // w + 2) * stride + idx % w + 2
+    first = np.array([dv * stride + du for dv, du in _NEIGHBOURS])
+    flat = near.ravel()
+    n1 = flat[at[None, :] + first[:, None]]  # (8, n): +inf no depth, NaN outside the image
+    n2 = flat[at[None, :] + 2 * first[:, None]]
+    with np.errstate(invalid="ignore"):
+        support = np.count_nonzero(np.abs(n1 - centre) <= tol, axis=0)
+        continued = np.any(np.abs(2.0 * n1 - n2 - centre) <= tol, axis=0)
+    holes = np.any(np.isinf(n1), axis=0)
+    flying[idx] = ~continued & (support <= 1) & ((step > min_step) | ((support == 0) & holes))
+    return flying.reshape(h, w)
 
 
 def _check_points(points: ArrayLike, what: str = "points") -> NDArray:
@@ -568,6 +671,36 @@ def remove_support_plane(
     return p[plane.height(xyz) >= margin]
 
 
+def remove_sparse_points(points: ArrayLike, radius: float = 0.008, min_neighbours: int = 5) -> NDArray:
+    """Keep the rows of ``points`` that have at least ``min_neighbours`` other rows within ``radius`` (m, on
+    xyz); row order and dtype are kept.
+
+    A radius outlier filter: a depth sensor's noise, flying pixels and the fringes of its holes leave
+    points standing apart from every surface, and farthest point sampling, which picks the point farthest
+    from those already chosen, gives them a large share of its samples. A surface seen by the tasks' camera
+    (256 x 192, 55 degrees: a pixel covers 5.4 mm at 1 m) has its 8 image neighbours within 8 mm up to
+    about 1 m away, so ``min_neighbours = 5`` keeps it, its edges (5 neighbours) and its corners' inner
+    side. Not exact on a perfect rendering: a surface seen very obliquely, or farther than 1 m, is sparser
+    than that (the envs run it on a sensor's depth only).
+    """
+    p = _check_points(points)
+    if (
+        isinstance(min_neighbours, bool)
+        or not isinstance(min_neighbours, int | np.integer)
+        or min_neighbours < 0
+    ):
+        raise ValueError(f"min_neighbours must be an integer >= 0, got {min_neighbours!r}")
+    if not (math.isfinite(radius) and radius > 0.0):
+        raise ValueError(f"radius must be a finite number > 0, got {radius!r}")
+    if len(p) == 0 or min_neighbours == 0:
+        return p
+    xyz = np.ascontiguousarray(p[:, :3], dtype=np.float64)
+    # The distance to the min_neighbours-th nearest other point (the nearest is the point itself); inf
+    # where fewer are within the radius. A k-nearest query is faster than counting every neighbour.
+    distance, _ = cKDTree(xyz).query(xyz, k=min_neighbours + 1, distance_upper_bound=radius)
+    return p[distance[:, min_neighbours] <= radius]
+
+
 def _kdline_height(n_pts: int) -> int:
     """KD-tree height for fpsample's bucket (QuickFPS) sampler: about 400 points per leaf bucket.
 
@@ -614,7 +747,8 @@ def farthest_point_sample(points: ArrayLike, n: int = 2048) -> FloatArray:
 
 @dataclass
 class PointCloudPipeline:
-    """Depth + colour -> fixed-size cloud: :func:`depth_to_points` -> (with ``remove_table``)
+    """Depth + colour -> fixed-size cloud: (with ``remove_flying``) :func:`flying_pixels` ->
+    :func:`depth_to_points` -> (with ``remove_table``)
     :func:`fit_support_plane`, (with ``level``) :func:`level_support_plane`, :func:`remove_support_plane`
     -> :func:`crop_points` -> :func:`farthest_point_sample`.
 
@@ -628,9 +762,16 @@ class PointCloudPipeline:
     Where no table is in view, or the depth is perfect and the camera nominal, the cloud is exactly that
     of the crop alone.
 
-    After each call, ``timings`` holds the seconds each stage took (``"unproject"``, ``"table"``,
-    ``"crop"``, ``"sample"``, ``"total"``), ``counts`` the number of points after each stage
-    (``"unprojected"``, ``"above_table"``, ``"cropped"``, ``"sampled"``) and ``support_plane`` the fitted
+    ``remove_flying`` (off by default; the envs turn it on for a depth sensor's images, and the simulated
+    env off for its exact renderings) first drops a depth sensor's flying pixels, the depths between an
+    object and what is behind it (:func:`flying_pixels`). Unlike the table stages it is not exact on a
+    perfect rendering: the renderer leaves a few stray pixels behind its silhouettes' staircase corners
+    (1-4 per 20 frames on the tasks), which it would take too.
+
+    After each call, ``timings`` holds the seconds each stage took (``"flying"``, ``"unproject"``,
+    ``"table"``, ``"crop"``, ``"sample"``, ``"total"``), ``counts`` the number of flying pixels dropped
+    (``"flying"``) and of points after each stage (``"unprojected"``, ``"above_table"``, ``"cropped"``,
+    ``"sampled"``) and ``support_plane`` the fitted
     table (in the levelled frame with ``level``; None: not fitted, or not found), so a benchmark or a log
     can see where the time goes and whether the crop leaves enough points.
     """
@@ -640,6 +781,8 @@ class PointCloudPipeline:
     num_points: int = 2048
     remove_table: bool = False
     level: bool = False
+    remove_flying: bool = False
+    remove_sparse: bool = False
     table_z: float = 0.0
     timings: dict[str, float] = field(default_factory=dict, init=False, repr=False, compare=False)
     counts: dict[str, int] = field(default_factory=dict, init=False, repr=False, compare=False)
@@ -666,6 +809,14 @@ class PointCloudPipeline:
     ) -> FloatArray:
         """Return the ``(num_points, 6)`` float32 cloud (xyz base frame, rgb in [0, 1]) of one frame."""
         t0 = time.perf_counter()
+        flying = 0
+        if self.remove_flying:
+            drop = flying_pixels(depth)
+            flying = int(np.count_nonzero(drop))
+            if flying:
+                keep = ~drop
+                mask = keep if mask is None else keep & np.asarray(mask, dtype=bool)
+        tf = time.perf_counter()
         pts = depth_to_points(depth, intrinsics, extrinsics, rgb=rgb, mask=mask)
         t1 = time.perf_counter()
         above = pts
@@ -679,20 +830,24 @@ class PointCloudPipeline:
                 above = remove_support_plane(pts, self.support_plane, min_margin=floor)
         t2 = time.perf_counter()
         cropped = crop_points(above, self.box_min, self.box_max)
+        dense = remove_sparse_points(cropped) if self.remove_sparse else cropped
         t3 = time.perf_counter()
-        sampled = farthest_point_sample(cropped, self.num_points)
+        sampled = farthest_point_sample(dense, self.num_points)
         t4 = time.perf_counter()
         self.timings = {
-            "unproject": t1 - t0,
+            "flying": tf - t0,
+            "unproject": t1 - tf,
             "table": t2 - t1,
             "crop": t3 - t2,
             "sample": t4 - t3,
             "total": t4 - t0,
         }
         self.counts = {
+            "flying": flying,
             "unprojected": len(pts),
             "above_table": len(above),
             "cropped": len(cropped),
+            "sparse": len(cropped) - len(dense),
             "sampled": len(sampled),
         }
         return sampled
