@@ -583,6 +583,7 @@ def test_table_removal_under_d435_noise() -> None:
     try:
         for seed in (1000, 1001):
             env.reset(seed=seed)
+            env.pipeline.remove_sparse = False  # the table stage alone (the sparse-point filter thins it too)
             frame = env.camera.read()
             args = (frame.depth, frame.rgb, frame.intrinsics, frame.extrinsics)
             with_stage = env.pipeline(*args)

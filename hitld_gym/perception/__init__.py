@@ -1,4 +1,5 @@
-"""Perception shared by sim and real cameras: depth -> (flying pixels out) -> points -> table removal -> crop -> farthest point sampling.
+"""Perception shared by sim and real cameras: depth -> points -> table removal -> crop -> (sensor depth) sparse
+points out -> farthest point sampling.
 
 See :mod:`hitld_gym.perception.pointcloud` for the conventions (frames, pixel centres, units).
 """
@@ -13,6 +14,7 @@ from hitld_gym.perception.pointcloud import (
     fit_support_plane,
     flying_pixels,
     level_support_plane,
+    remove_sparse_points,
     remove_support_plane,
 )
 
@@ -26,5 +28,6 @@ __all__ = [
     "fit_support_plane",
     "flying_pixels",
     "level_support_plane",
+    "remove_sparse_points",
     "remove_support_plane",
 ]

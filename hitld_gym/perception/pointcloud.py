@@ -1,5 +1,5 @@
-"""Depth image -> (flying pixels out) -> coloured point cloud in the robot base frame -> table removal ->
-workspace crop -> farthest point sampling.
+"""Depth image -> coloured point cloud in the robot base frame -> table removal -> workspace crop -> sparse
+points out -> farthest point sampling.
 
 The policy sees a fixed-size cloud (``num_points`` x 6: xyz in metres in the robot base frame, rgb in
 [0, 1]). The same code serves the simulated camera (``hitld_gym.sim.camera``) and a real depth camera, so
@@ -750,7 +750,8 @@ class PointCloudPipeline:
     """Depth + colour -> fixed-size cloud: (with ``remove_flying``) :func:`flying_pixels` ->
     :func:`depth_to_points` -> (with ``remove_table``)
     :func:`fit_support_plane`, (with ``level``) :func:`level_support_plane`, :func:`remove_support_plane`
-    -> :func:`crop_points` -> :func:`farthest_point_sample`.
+    -> :func:`crop_points` -> (with ``remove_sparse``) :func:`remove_sparse_points` ->
+    :func:`farthest_point_sample`.
 
     ``remove_table`` (off by default; the envs turn it on) takes the table out by its fitted plane before
     the crop, with a margin of at least the crop floor's height above ``table_z``: a noisy sensor or a
@@ -762,16 +763,23 @@ class PointCloudPipeline:
     Where no table is in view, or the depth is perfect and the camera nominal, the cloud is exactly that
     of the crop alone.
 
-    ``remove_flying`` (off by default; the envs turn it on for a depth sensor's images, and the simulated
-    env off for its exact renderings) first drops a depth sensor's flying pixels, the depths between an
-    object and what is behind it (:func:`flying_pixels`). Unlike the table stages it is not exact on a
-    perfect rendering: the renderer leaves a few stray pixels behind its silhouettes' staircase corners
-    (1-4 per 20 frames on the tasks), which it would take too.
+    ``remove_sparse`` (off by default; the envs turn it on for a depth sensor's images, and the simulated
+    env off for its exact renderings) drops, after the crop, the points with fewer than 5 others within
+    8 mm: a sensor's noise, flying pixels and the fringes of its holes, which farthest point sampling would
+    favour (measured: it brings the bundled ShapeMatch policy's yaw under the D435 model back to within
+    about 1 degree of nominal, docs/robustness.md). Unlike the table stages it is not exact on a perfect
+    rendering (it thins oblique, far surfaces), hence off there.
+
+    ``remove_flying`` (off by default, and in the envs) first drops a depth sensor's flying pixels, the
+    depths between an object and what is behind it (:func:`flying_pixels`). Measured in closed loop it made
+    the bundled ShapeMatch policy worse under the D435 model, so nothing turns it on; it is not exact on a
+    perfect rendering either (the renderer leaves a few stray pixels behind its silhouettes' staircase
+    corners, 1-4 per 20 frames on the tasks).
 
     After each call, ``timings`` holds the seconds each stage took (``"flying"``, ``"unproject"``,
-    ``"table"``, ``"crop"``, ``"sample"``, ``"total"``), ``counts`` the number of flying pixels dropped
-    (``"flying"``) and of points after each stage (``"unprojected"``, ``"above_table"``, ``"cropped"``,
-    ``"sampled"``) and ``support_plane`` the fitted
+    ``"table"``, ``"crop"`` (with the sparse-point filter), ``"sample"``, ``"total"``), ``counts`` the number of flying pixels dropped
+    (``"flying"``), of points after each stage (``"unprojected"``, ``"above_table"``, ``"cropped"``,
+    ``"sampled"``) and of sparse points dropped (``"sparse"``) and ``support_plane`` the fitted
     table (in the levelled frame with ``level``; None: not fitted, or not found), so a benchmark or a log
     can see where the time goes and whether the crop leaves enough points.
     """
