@@ -1,4 +1,5 @@
-"""Perception shared by sim and real cameras: depth -> points -> table removal -> crop -> farthest point sampling.
+"""Perception shared by sim and real cameras: depth -> points -> table removal -> crop -> (sensor depth) sparse
+points out -> farthest point sampling.
 
 See :mod:`hitld_gym.perception.pointcloud` for the conventions (frames, pixel centres, units).
 """
@@ -11,7 +12,9 @@ from hitld_gym.perception.pointcloud import (
     depth_to_points,
     farthest_point_sample,
     fit_support_plane,
+    flying_pixels,
     level_support_plane,
+    remove_sparse_points,
     remove_support_plane,
 )
 
@@ -23,6 +26,8 @@ __all__ = [
     "depth_to_points",
     "farthest_point_sample",
     "fit_support_plane",
+    "flying_pixels",
     "level_support_plane",
+    "remove_sparse_points",
     "remove_support_plane",
 ]
