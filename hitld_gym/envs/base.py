@@ -91,7 +91,7 @@ class HITLDEnvBase(gym.Env):
         # on it and the table taken out, which a noisy sensor or a bumped camera would otherwise leak
         # into the crop (docs/robustness.md). At nominal the cloud is exactly that of the crop alone.
         # A depth sensor's sparse points (noise, flying pixels, the fringes of its holes) are dropped after
-        # the crop; the simulated env turns that off for its exact renderings (HITLDSimEnv.reset). The
+        # the crop, and only a sensor's: `point_cloud` asks the camera (`DepthCamera.exact_depth`). The
         # flying-pixel filter on the depth image stays off: it made Shape Match worse (docs/robustness.md).
         self.pipeline = PointCloudPipeline(
             box_min=np.asarray(crop_box[0]),
@@ -162,6 +162,8 @@ class HITLDEnvBase(gym.Env):
         extrinsics = self.extrinsics if self.extrinsics is not None else frame.extrinsics
         if extrinsics is None:
             raise RuntimeError("the camera's pose is unknown: the env needs a calibration")
+        # Exact depth (a renderer's, on which the bundled policies were trained) keeps every point.
+        self.pipeline.remove_sparse = not self.camera.exact_depth
         return self.pipeline(frame.depth, frame.rgb, frame.intrinsics, extrinsics)
 
     def _observation(self) -> dict[str, np.ndarray]:

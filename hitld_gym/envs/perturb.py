@@ -313,6 +313,11 @@ class PerturbedCamera(DepthCamera):
         return self.camera.intrinsics
 
     @property
+    def exact_depth(self) -> bool:
+        """Exact without a sensor model (a bumped or recoloured camera still renders exact depth)."""
+        return self.depth_noise is None
+
+    @property
     def extrinsics(self) -> NDArray[np.float64]:
         """The nominal calibration ``T_base_camera`` (not the true, perturbed pose)."""
         return self._extrinsics

@@ -139,10 +139,6 @@ class HITLDSimEnv(HITLDEnvBase):
         self.camera = episode.camera(self.nominal_camera, self.world)
         if self.camera is self.nominal_camera:
             self.camera = self._cloud_camera
-        # Sparse points are a depth sensor's: the filter is on with the sensor model and off for the
-        # renderer's exact depth, whose clouds the bundled policies were trained on (it would take a few
-        # of a perfect rendering's points too, docs/robustness.md).
-        self.pipeline.remove_sparse = getattr(self.camera, "depth_noise", None) is not None
         self.controller = CartesianVelocityController(self.robot, self.limits, self.world.control_dt)
         self.task.settle(self.world)
         self.controller.reset()

@@ -46,6 +46,13 @@ class DepthCamera(ABC):
     def read(self) -> CameraFrame:
         """The latest frame."""
 
+    @property
+    def exact_depth(self) -> bool:
+        """Whether the depth is exact, a renderer's (True), or a sensor's, with its noise, holes and
+        flying pixels (False, every real camera): the point-cloud pipeline drops a sensor's sparse points
+        (:func:`~hitld_gym.perception.remove_sparse_points`) and leaves an exact rendering as it is."""
+        return False
+
     def close(self) -> None:  # noqa: B027 (optional: most cameras have something to release)
         """Release the device (idempotent)."""
 

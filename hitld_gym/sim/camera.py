@@ -166,6 +166,11 @@ class SimCamera(DepthCamera):
         """``T_base_camera`` (4x4, read-only); OpenCV camera frame (x right, y down, z forward)."""
         return self._extrinsics
 
+    @property
+    def exact_depth(self) -> bool:
+        """True: the renderer's depth has no sensor noise."""
+        return True
+
     def read(self) -> CameraFrame:
         """Render one frame: ``rgb`` (H, W, 3) uint8 and metric ``depth`` (H, W) float32 m, with this
         camera's intrinsics and its exact pose as the extrinsics.

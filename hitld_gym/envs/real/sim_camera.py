@@ -31,3 +31,8 @@ class SimulatedDepthCamera(DepthCamera):
     def read(self) -> CameraFrame:
         with self.backend.lock:
             return self.camera.read()
+
+    @property
+    def exact_depth(self) -> bool:
+        """True: a rendering, like the simulated env's (the same cloud from the same scene)."""
+        return True
