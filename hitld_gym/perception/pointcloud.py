@@ -763,8 +763,8 @@ class PointCloudPipeline:
     Where no table is in view, or the depth is perfect and the camera nominal, the cloud is exactly that
     of the crop alone.
 
-    ``remove_sparse`` (off by default; the envs turn it on for a depth sensor's images, and the simulated
-    env off for its exact renderings) drops, after the crop, the points with fewer than 5 others within
+    ``remove_sparse`` (off by default; the envs turn it on for a depth sensor's images and off for a
+    renderer's exact ones, as the camera's ``exact_depth`` says) drops, after the crop, the points with fewer than 5 others within
     8 mm: a sensor's noise, flying pixels and the fringes of its holes, which farthest point sampling would
     favour (measured: it brings the bundled ShapeMatch policy's yaw under the D435 model back to within
     about 1 degree of nominal, docs/robustness.md). Unlike the table stages it is not exact on a perfect
