@@ -119,10 +119,11 @@ def test_colour_shift_scales_the_image_per_channel() -> None:
         env.close()
 
 
-def test_distractors_stand_in_the_crop_clear_of_the_task_objects() -> None:
+@pytest.mark.parametrize("seed", [4, 1001])  # 1001: random draws find no room for the third (a grid does)
+def test_distractors_stand_in_the_crop_clear_of_the_task_objects(seed: int) -> None:
     env = make("HITLD/UnstackCubes-v0", perturbations={"distractors": 3})
     try:
-        env.reset(seed=4)
+        env.reset(seed=seed)
         u = env.unwrapped
         sim = u.world.sim
         bodies = [sim.getBodyUniqueId(i) for i in range(sim.getNumBodies())]
@@ -138,6 +139,20 @@ def test_distractors_stand_in_the_crop_clear_of_the_task_objects() -> None:
                 o_lo, o_hi = (np.asarray(c) for c in sim.getAABB(other))
                 gap = np.maximum(0.0, np.maximum(o_lo[:2] - hi[:2], lo[:2] - o_hi[:2]))
                 assert np.linalg.norm(gap) >= DISTRACTOR_CLEARANCE - 2e-3  # settling may move them a little
+    finally:
+        env.close()
+
+
+def test_a_crowded_crop_gets_fewer_distractors_and_a_warning_not_an_error() -> None:
+    env = make("HITLD/UnstackCubes-v0", perturbations={"distractors": 10})
+    try:
+        with pytest.warns(UserWarning, match="no room for distractor"):
+            env.reset(seed=1001)
+        u = env.unwrapped
+        sim = u.world.sim
+        placed = sim.getNumBodies() - len([*u.task.cubes, u.task.plate, u.robot.body, u.world.table])
+        assert 3 <= placed < 10
+        env.step(np.zeros(4, np.float32))  # the episode runs
     finally:
         env.close()
 

@@ -14,7 +14,7 @@ model), drawn per episode from the env's seed, and off by default:
   ``[1 - s, 1 + s]`` and each channel by a tint in ``[1 - s/2, 1 + s/2]`` (one draw per episode).
 - ``distractors``: that many small unrelated objects (boxes and cylinders, 2-4 cm, 20-60 g, random
   colours) on the table inside the point-cloud crop, at least ``DISTRACTOR_CLEARANCE`` from every task
-  object.
+  object; on a layout too crowded for that many, as many as fit (a warning says how many).
 - ``object_colour``: each task object's colour is scaled per channel by a gain in ``[1 - c, 1 + c]`` (one
   gain per object, so a body's parts keep their contrast).
 - ``object_scale``: each movable task object (the cubes, the screwdriver, the cross piece) is built ``f``
@@ -44,6 +44,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+import warnings
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, fields, replace
 from typing import Any
@@ -218,10 +219,17 @@ class EpisodePerturbation:
                 if all(_gap(xy - half, xy + half, a, b) >= DISTRACTOR_CLEARANCE for a, b in footprints):
                     break
             else:
-                raise RuntimeError(
-                    f"no room for distractor {len(self.distractors) + 1} in the crop box {crop_box} "
-                    f"{DISTRACTOR_CLEARANCE} m clear of the task objects"
-                )
+                # A crowded layout: the room left may be a thin strip random draws rarely hit. Take one of
+                # the free places on a 5 mm grid; with none, this episode gets fewer distractors.
+                xy = self._free_place(lo + half, hi - half, half, footprints)
+                if xy is None:
+                    warnings.warn(
+                        f"no room for distractor {len(self.distractors) + 1} of {self.config.distractors} in "
+                        f"the crop box {crop_box} {DISTRACTOR_CLEARANCE} m clear of the task objects: this "
+                        f"episode has {len(self.distractors)}",
+                        stacklevel=2,
+                    )
+                    break
             body = world.add_body(
                 [part],
                 mass=float(self.rng.uniform(0.02, 0.06)),
@@ -232,6 +240,26 @@ class EpisodePerturbation:
             self.distractors.append(body)
             footprints.append((xy - half, xy + half))
         return self.distractors
+
+    def _free_place(
+        self,
+        lo: NDArray[np.float64],
+        hi: NDArray[np.float64],
+        half: NDArray[np.float64],
+        footprints: list[tuple[NDArray[np.float64], NDArray[np.float64]]],
+    ) -> NDArray[np.float64] | None:
+        """A random one of the centres on a 5 mm grid over ``[lo, hi]`` whose footprint (half-size ``half``)
+        keeps ``DISTRACTOR_CLEARANCE`` from every footprint; None where there is none."""
+        if np.any(hi < lo):
+            return None
+        xs, ys = (np.arange(a, b + 1e-9, 0.005) for a, b in zip(lo, hi, strict=True))
+        centres = np.stack(np.meshgrid(xs, ys, indexing="ij"), axis=-1).reshape(-1, 2)
+        clear = np.ones(len(centres), dtype=bool)
+        for b_lo, b_hi in footprints:  # _gap, for every centre at once
+            d = np.maximum(0.0, np.maximum(b_lo - (centres + half), (centres - half) - b_hi))
+            clear &= np.linalg.norm(d, axis=1) >= DISTRACTOR_CLEARANCE
+        free = centres[clear]
+        return free[int(self.rng.integers(len(free)))] if len(free) else None
 
     def camera(self, nominal: SimCamera, world: BulletWorld) -> DepthCamera:
         """The camera the env reads this episode: ``nominal`` itself when nothing about the camera or the
