@@ -13,7 +13,7 @@ linear least-squares step on the three tasks' mean times (Gauss-Newton) gives ne
 pilot is rerun at them (``--iterations``) and the last step is kept. Every pilot uses the same
 participants, scenes and noise seeds.
 
-    python benchmarks/calibrate_study.py --method cartesian --participants 6 --workers 2 \\
+    python benchmarks/calibrate_study.py --method cartesian --participants 12 --workers 2 \\
         --out out/calibration --write
 
 writes ``out/calibration/fit.json`` (every iteration: centres, pilot times, the paper's) and, with
@@ -89,7 +89,9 @@ def gauss_newton_step(trials: pd.DataFrame, method: str, centres: dict[str, floa
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--method", default="cartesian", help="the one method fitted (default cartesian)")
-    parser.add_argument("--participants", type=int, default=6, help="pilot participants (default 6)")
+    parser.add_argument(
+        "--participants", type=int, default=12, help="pilot participants (default 12, the study's)"
+    )
     parser.add_argument("--iterations", type=int, default=2, help="pilot runs (default 2)")
     parser.add_argument("--workers", type=int, default=1)
     parser.add_argument("--seed", type=int, default=0)

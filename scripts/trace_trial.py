@@ -89,7 +89,7 @@ def trace(request: Request) -> dict[str, Any]:
         while True:
             _, _, terminated, truncated, info = env.step(operator.act())
             now = used + float(info["time_s"])
-            wp = operator.expert._current
+            wp = operator.expert.waypoint
             if wp is not current and wp is not None:
                 current = wp
                 attempt.subgoals.append(

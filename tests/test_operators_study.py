@@ -459,7 +459,8 @@ def test_lessons_of_a_trial_carry_into_the_next_trial_of_the_same_block():
     assert [len(b) for b in blocks] == [2] * 4  # one block per participant and method
     assert all(len({(j.participant, j.method) for j in b}) == 1 for b in blocks)
     oracle = next(b for b in blocks if b[0].method == "oracle")  # the assistance turns the hand
-    impatient = [replace(j, params=replace(j.params, patience_s=0.05)) for j in oracle]
+    # Impatient, and quick to look (a drawn pace can outlast the 1 s trial).
+    impatient = [replace(j, params=replace(j.params, patience_s=0.05, pace_s=0.1)) for j in oracle]
     rows = run_block(impatient)
     assert rows[0]["resets"] >= 1 and "lost" in rows[0]["reset_reasons"]
     assert rows[0]["lessons"] == "wait_orientation" and rows[1]["lessons"] == "wait_orientation"

@@ -10,7 +10,7 @@ sticks of a gamepad at once.
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, TypeVar
 
 import numpy as np
@@ -34,6 +34,9 @@ class Waypoint:
         rot_tol_deg: orientation tolerance (degrees).
         dwell_s: time to wait once reached (gripper closing, objects settling).
         speed: fraction of the env's max linear speed for this move.
+        task_rot_tol_deg: the orientation error (degrees) the task itself tolerates here, where
+            that is wider than ``rot_tol_deg`` (which keeps a demonstration clean): what an
+            operator who is not recording a demonstration settles for (``demonstrating=False``).
     """
 
     pos: ArrayLike
@@ -43,6 +46,7 @@ class Waypoint:
     rot_tol_deg: float = 4.0
     dwell_s: float = 0.0
     speed: float = 1.0
+    task_rot_tol_deg: float | None = None
 
 
 @dataclass
@@ -70,6 +74,9 @@ class ScriptedExpert:
         settle_s: how long (s) the orientation must have settled (default ``SETTLED_S``); 0 moves
             on as soon as the position is reached, as a person who does not yet wait for the
             assistance does.
+        demonstrating: True (default) holds every waypoint to its ``rot_tol_deg``, as a
+            demonstration needs; False widens it to the waypoint's ``task_rot_tol_deg`` where one
+            is given, as a study participant settles for what the task tolerates.
     """
 
     SETTLED_SPEED = 0.05
@@ -81,8 +88,10 @@ class ScriptedExpert:
         approach_gain: float = 5.0,
         owns_orientation: bool = True,
         settle_s: float | None = None,
+        demonstrating: bool = True,
     ) -> None:
         self.env = env
+        self.demonstrating = demonstrating
         self.approach_gain = approach_gain
         self.owns_orientation = owns_orientation
         self.settle_s = self.SETTLED_S if settle_s is None else float(settle_s)
@@ -111,6 +120,11 @@ class ScriptedExpert:
         return self._current is None
 
     @property
+    def waypoint(self) -> Waypoint | None:
+        """The waypoint being worked towards (with the tolerance in force), None once the plan is done."""
+        return self._current
+
+    @property
     def orientation(self) -> np.ndarray:
         """The orientation the expert wants now (Kortex Euler, rad)."""
         return self._orientation.copy()
@@ -118,6 +132,10 @@ class ScriptedExpert:
     def _advance(self) -> None:
         assert self._plan is not None
         self._current = next(self._plan, None)
+        if self._current is not None and not self.demonstrating and self._current.task_rot_tol_deg is not None:
+            self._current = replace(
+                self._current, rot_tol_deg=max(self._current.rot_tol_deg, self._current.task_rot_tol_deg)
+            )
         self._reached_at = None
         self._moving_at = self.env.time_s
         if self._current is not None and self._current.euler is not None:

@@ -5,7 +5,9 @@ What the operator knows and what it does:
 * **Where to go.** It follows the task's scripted expert for the plan: the expert
   (``make_expert(env.unwrapped)``) says where the hand must be next (``Waypoint.pos``, with its
   tolerance and speed), which orientation the hand needs there, and the gripper. The expert only
-  plans; it never touches the env.
+  plans; it never touches the env. Not recording a demonstration, it settles for the orientation
+  the task tolerates where a waypoint gives one (``Waypoint.task_rot_tol_deg``: the expert's
+  ``demonstrating=False``), not the expert's tighter tolerance.
 * **How to get there.** It acts only through the interface's axes and buttons. Every interface
   publishes its mapping (:meth:`~hitld_gym.wrappers.interfaces.OperatorInterface.motion_matrix`), so
   the operator picks, per mode, the stick deflections that best realise the motion it wants (least
@@ -387,7 +389,7 @@ class SimulatedOperator:
         self._dt = base.control_dt
         self._v_max = base.max_linear_speed
         self._w_max = base.orientation.max_angular_speed
-        self.expert = make_expert(base, owns_orientation=self.owns_orientation)
+        self.expert = make_expert(base, owns_orientation=self.owns_orientation, demonstrating=False)
         self.expert.reset()
         self._mode = self.interface.modes.index(self.interface.mode)
         n_axes = len(self.interface.axes)
@@ -436,7 +438,7 @@ class SimulatedOperator:
         base = self.interface.unwrapped
         self._pick_up_rule()
         self.expert.act()  # advances through the plan as the hand reaches its waypoints
-        wp = self.expert._current
+        wp = self.expert.waypoint
         if wp is not self._waypoint:
             self._waypoint = wp
             self._progress_at = base.time_s

@@ -1,0 +1,97 @@
+"""How far off can the hand's orientation be on Unstack Cubes and the task still succeed?
+
+    python scripts/unstack_orientation_tolerance.py                  # yaw and tilt, 5 seeds each
+    python scripts/unstack_orientation_tolerance.py --offsets 0 10 20 30 --seeds 3 --json out/tol.json
+
+Runs the scripted expert through whole episodes (state mode, the default scene randomisation)
+with every orientation target of its plan turned by a fixed offset: about the vertical (``yaw``:
+the pads closing on the cubes off square, the cubes set down off square on the plate) or about
+the pads' closing direction or the axis across it (``tilt_x``, ``tilt_y``: the hand leaning).
+The expert holds its own tight tolerances around the offset targets, so an episode measures the
+offset alone. It prints, per axis and offset, the episodes that ended in success, and with
+``--json`` writes them. The simulated participant settles for ``UnstackCubesExpert.TASK_ROT_TOL_DEG``
+(docs/study.md, "What the task tolerates"); this is the measurement behind it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Iterator
+from dataclasses import replace
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+import hitld_gym  # noqa: F401  (registers the envs)
+from hitld_gym.experts.base import Waypoint
+from hitld_gym.experts.unstack_cubes import UnstackCubesExpert
+from hitld_gym.geometry import euler_to_matrix, matrix_to_euler
+
+#: Offset axes: about the base vertical (applied on the left) or a tool axis (on the right).
+AXES = ("yaw", "tilt_x", "tilt_y")
+
+
+class OffsetExpert(UnstackCubesExpert):
+    """The Unstack Cubes expert with every orientation target turned by ``offset_deg`` about ``axis``."""
+
+    def __init__(self, env: gym.Env, axis: str, offset_deg: float) -> None:
+        super().__init__(env)
+        angle = np.radians(offset_deg)
+        if axis == "yaw":
+            self._turn = lambda m: Rotation.from_euler("z", angle).as_matrix() @ m
+        else:
+            tool_axis = "x" if axis == "tilt_x" else "y"
+            self._turn = lambda m: m @ Rotation.from_euler(tool_axis, angle).as_matrix()
+
+    def plan(self) -> Iterator[Waypoint]:
+        for wp in super().plan():
+            if wp.euler is not None:
+                wp = replace(wp, euler=matrix_to_euler(self._turn(euler_to_matrix(np.asarray(wp.euler)))))
+            yield wp
+
+
+def episode(axis: str, offset_deg: float, seed: int, limit_s: float) -> bool:
+    """Whether the offset expert's episode on ``seed`` ends in success within ``limit_s``."""
+    env = gym.make("HITLD/UnstackCubes-v0")
+    try:
+        env.reset(seed=seed)
+        expert = OffsetExpert(env.unwrapped, axis, offset_deg)
+        expert.reset()
+        while env.unwrapped.time_s < limit_s:
+            _, _, terminated, truncated, info = expert.step()
+            if info["is_success"]:
+                return True
+            if terminated or truncated:
+                return False
+        return False
+    finally:
+        env.close()
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--axes", nargs="+", choices=AXES, default=list(AXES))
+    parser.add_argument("--offsets", nargs="+", type=float, default=[0, 10, 15, 20, 30], help="degrees")
+    parser.add_argument("--seeds", type=int, default=5, help="episodes per cell (seeds 0..N-1)")
+    parser.add_argument("--limit-s", type=float, default=90.0, help="simulated seconds per episode")
+    parser.add_argument("--json", type=Path, help="also write the table here")
+    args = parser.parse_args(argv)
+    table: dict[str, dict[str, int]] = {}
+    for axis in args.axes:
+        table[axis] = {}
+        for offset in args.offsets:
+            wins = sum(episode(axis, offset, seed, args.limit_s) for seed in range(args.seeds))
+            table[axis][f"{offset:g}"] = wins
+            print(f"{axis:<7} {offset:>5g} deg  {wins}/{args.seeds} succeeded", flush=True)
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps({"seeds": args.seeds, "successes": table}, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
