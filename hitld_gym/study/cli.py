@@ -16,9 +16,12 @@ from hitld_gym.cliargs import (
     task_arg,
 )
 from hitld_gym.paths import check_output_file
+from hitld_gym.study.config import StudyConfig
 
+_QUICK = StudyConfig.quick()
 PRESET_HELP = (
-    "3 participants, 1 trial, the three paper tasks and methods, 120 s limit (what `make demo` runs)"
+    f"{_QUICK.participants} participants, {_QUICK.trials} trial, the three paper tasks and methods, the "
+    f"{_QUICK.time_limit_s:g} s limit (what `make demo` runs)"
 )
 
 
@@ -95,10 +98,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=cmd_study)
 
 
-def config_from_args(args: argparse.Namespace):
+def config_from_args(args: argparse.Namespace) -> StudyConfig:
     """The ``StudyConfig`` the flags ask for (``--quick`` first, explicit flags over it)."""
-    from hitld_gym.study.config import StudyConfig
-
     base = StudyConfig.quick() if args.quick else StudyConfig()
     overrides: dict = {**parallel_settings(args), "seed": args.seed, "policy_dir": args.policy_dir}
     for flag, key in (

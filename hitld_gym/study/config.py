@@ -85,5 +85,6 @@ class StudyConfig:
 
     @classmethod
     def quick(cls, **overrides: Any) -> StudyConfig:
-        """The ``make demo`` preset: 3 participants, 1 trial, all three tasks and methods, 120 s limit."""
-        return replace(cls(participants=3, trials=1, time_limit_s=120.0), **overrides)
+        """The ``make demo`` preset: 3 participants, 1 trial, all three tasks and methods, the full
+        study's time limit (a shorter one cuts the baselines' trials, whose paper means reach 126 s)."""
+        return replace(cls(participants=3, trials=1), **overrides)
