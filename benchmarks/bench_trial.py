@@ -3,35 +3,81 @@
     python benchmarks/bench_trial.py                              # P01 trial 1 of every method x task
     python benchmarks/bench_trial.py --methods cartesian --tasks Screwdriver
     python benchmarks/bench_trial.py --json out/after.json --compare out/before.json
+    python benchmarks/bench_trial.py --stages     # and where each trial's steps go, ms per step
+
 
 The trials are the study's own (``hitld_gym.study.runner.plan_trials`` with the default
 ``StudyConfig``), run by ``run_trial`` as ``hitld study`` runs them. ``wall_s`` is the runner's
 (the env is built before it starts). ``--compare REF`` checks that every field of every trial's
 row except ``wall_s`` equals the reference run's: a change meant to make the simulation faster
 must give the same study table for the same seed. Run it on one core (``OMP_NUM_THREADS=1``).
+
+``--stages`` times, for every trial, the stages a study step is made of (``STAGES``, ms per env
+step): the physics sub-steps, the safety controller, the camera's render, perception (the cloud
+less its render), the policy, the simulated participant, and the rest (task evaluation, the
+observation, the wrappers, the runner). The first three of render, perception and policy run only
+on a method with a policy, every ``policy_every``-th tick. Each is timed by wrapping the class's
+method in this process (nothing in the package changes), so the rows stay the runner's.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import platform
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import torch
 
+from hitld_gym.bench.loop import StageClock
+from hitld_gym.envs.base import HITLDEnvBase
+from hitld_gym.models import OrientationDiffusionPolicy
+from hitld_gym.operators import SimulatedOperator
+from hitld_gym.sim.camera import SimCamera
+from hitld_gym.sim.controller import CartesianVelocityController
+from hitld_gym.sim.world import BulletWorld
 from hitld_gym.study import runner
 from hitld_gym.study.config import StudyConfig
 
 #: The row's fields that depend on the machine, not on the simulation.
-TIMING_FIELDS = ("wall_s",)
+TIMING_FIELDS = ("wall_s", "ms_per_step", "stage_ms_per_step")
+#: Where a study step's time goes (``--stages``); "rest" is the trial's wall time less the others.
+STAGES = ("physics", "controller", "render", "perception", "policy", "participant", "rest")
+#: The timed stages: (class, method, stage).
+_TIMED = (
+    (BulletWorld, "step", "physics"),
+    (CartesianVelocityController, "step", "controller"),
+    (SimCamera, "read", "render"),
+    (OrientationDiffusionPolicy, "predict", "policy"),
+    (SimulatedOperator, "act", "participant"),
+)
 
 
-def run(methods: list[str], tasks: list[str], participant: str, trial: int) -> list[dict[str, Any]]:
-    """The rows of the chosen trials (in plan order), each with its ``ms_per_step``."""
+@contextlib.contextmanager
+def timed_stages(clock: StageClock) -> Iterator[None]:
+    """Time every stage of ``STAGES`` into ``clock`` while inside (the classes' methods wrapped)."""
+    originals = [(cls, name, getattr(cls, name)) for cls, name, _ in _TIMED]
+    originals.append((HITLDEnvBase, "point_cloud", HITLDEnvBase.point_cloud))
+    try:
+        for cls, name, stage in _TIMED:
+            setattr(cls, name, clock.wrap(stage, getattr(cls, name)))
+        HITLDEnvBase.point_cloud = clock.wrap_less("perception", HITLDEnvBase.point_cloud, inner="render")
+        yield
+    finally:
+        for cls, name, fn in originals:
+            setattr(cls, name, fn)
+
+
+def run(
+    methods: list[str], tasks: list[str], participant: str, trial: int, stages: bool = False
+) -> list[dict[str, Any]]:
+    """The rows of the chosen trials (in plan order), each with its ``ms_per_step`` (and with
+    ``stages`` its ``stage_ms_per_step``)."""
     jobs = [
         j
         for j in runner.plan_trials(StudyConfig())
@@ -39,20 +85,27 @@ def run(methods: list[str], tasks: list[str], participant: str, trial: int) -> l
     ]
     rows = []
     for job in jobs:
-        row = runner.run_trial(job)
+        clock = StageClock(STAGES, record="")
+        with timed_stages(clock) if stages else contextlib.nullcontext():
+            row = runner.run_trial(job)
         row["ms_per_step"] = 1000.0 * row["wall_s"] / row["steps"]
+        if stages:
+            clock.spent["rest"] = row["wall_s"] - sum(clock.spent.values())
+            row["stage_ms_per_step"] = {k: 1000.0 * v / row["steps"] for k, v in clock.spent.items()}
         print(
             f"{job.method:<10} {job.task:<13} {row['steps']:>6} steps {row['wall_s']:>7.2f} s "
             f"{row['ms_per_step']:>6.2f} ms/step  success={row['success']} time_s={row['time_s']}",
             flush=True,
         )
+        if stages:
+            print("    " + "  ".join(f"{k} {v:.2f}" for k, v in row["stage_ms_per_step"].items()), flush=True)
         rows.append(row)
     return rows
 
 
 def differences(rows: list[dict[str, Any]], reference: list[dict[str, Any]]) -> list[str]:
-    """Each field (``TIMING_FIELDS`` and ``ms_per_step`` aside) in which a trial differs from ``reference``."""
-    ignore = {*TIMING_FIELDS, "ms_per_step"}
+    """Each field (``TIMING_FIELDS`` aside) in which a trial differs from ``reference``."""
+    ignore = set(TIMING_FIELDS)
     key = ("participant", "task", "method", "trial")
     ref = {tuple(r[k] for k in key): r for r in reference}
     found = []
@@ -80,11 +133,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--compare", type=Path, help="a JSON file this script wrote: check the rows are equal"
     )
+    parser.add_argument("--stages", action="store_true", help="also time each stage of a step (ms per step)")
     args = parser.parse_args(argv)
     # Read before anything is written: --json may name the same file.
     reference = None if args.compare is None else json.loads(args.compare.read_text())["trials"]
     torch.set_num_threads(1)  # as the study's worker processes run
-    rows = run(args.methods, args.tasks, args.participant, args.trial)
+    rows = run(args.methods, args.tasks, args.participant, args.trial, args.stages)
     total_wall = sum(r["wall_s"] for r in rows)
     total_steps = sum(r["steps"] for r in rows)
     result = {

@@ -199,3 +199,24 @@ def test_bench_loop_and_eval_take_a_policy_precision(capsys: pytest.CaptureFixtu
         main(["eval", "screwdriver", "--assist", "hitld", "--policy-precision", "float16"])
     assert exc.value.code == 2
     assert "float32" in capsys.readouterr().err
+
+
+def test_bench_trial_stages_partition_the_step_and_leave_the_trial_unchanged() -> None:
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_trial.py"
+    spec = importlib.util.spec_from_file_location("bench_trial", path)
+    bench_trial = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench_trial)
+    plain = bench_trial.run(["hitld"], ["Screwdriver"], "P01", 1)
+    originals = [getattr(cls, name) for cls, name, _ in bench_trial._TIMED]
+    timed = bench_trial.run(["hitld"], ["Screwdriver"], "P01", 1, stages=True)
+    assert bench_trial.differences(timed, plain) == []  # timing a stage changes nothing it times
+    stages = timed[0]["stage_ms_per_step"]
+    assert set(stages) == set(bench_trial.STAGES)
+    assert sum(stages.values()) == pytest.approx(timed[0]["ms_per_step"], rel=1e-9)
+    # HITL-D renders, perceives and predicts; every stage but the remainder took time.
+    assert all(stages[s] > 0 for s in bench_trial.STAGES if s != "rest")
+    # The classes are as they were.
+    assert [getattr(cls, name) for cls, name, _ in bench_trial._TIMED] == originals

@@ -37,12 +37,17 @@ from hitld_gym.pretrained import pretrained_path
 STAGES = ("render", "perception", "policy", "controller", "physics", "operator", "wrappers")
 
 
-class _Clock:
-    """Seconds spent in each timed stage since the last `take`."""
+class StageClock:
+    """Seconds spent in each timed stage since it was made (a benchmark's instrument).
 
-    def __init__(self) -> None:
-        self.spent = dict.fromkeys(STAGES, 0.0)
-        self.calls = dict.fromkeys(STAGES, 0)
+    ``wrap(stage, fn)`` returns ``fn`` timed into ``stage``; a stage's calls are counted, and the
+    ``record`` stage's individual durations are kept (the policy's, for its median).
+    """
+
+    def __init__(self, stages: tuple[str, ...] = STAGES, record: str = "policy") -> None:
+        self.spent = dict.fromkeys(stages, 0.0)
+        self.calls = dict.fromkeys(stages, 0)
+        self.record = record
         self.predictions: list[float] = []
 
     def wrap(self, stage: str, fn: Callable[..., Any]) -> Callable[..., Any]:
@@ -55,8 +60,24 @@ class _Clock:
                 elapsed = time.perf_counter() - start
                 self.spent[stage] += elapsed
                 self.calls[stage] += 1
-                if stage == "policy":
+                if stage == self.record:
                     self.predictions.append(elapsed)
+
+        return timed
+
+    def wrap_less(self, stage: str, fn: Callable[..., Any], inner: str) -> Callable[..., Any]:
+        """``fn`` timed into ``stage`` less the time its own calls spend in stage ``inner``
+        (perception is the cloud's whole cost less the camera read inside it)."""
+
+        @functools.wraps(fn)
+        def timed(*args: Any, **kwargs: Any) -> Any:
+            start = time.perf_counter()
+            inner_before = self.spent[inner]
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                self.spent[stage] += time.perf_counter() - start - (self.spent[inner] - inner_before)
+                self.calls[stage] += 1
 
         return timed
 
@@ -67,21 +88,11 @@ def _run(
     """`ticks` control ticks of the assisted loop (episodes back to back from `seed`), timed by stage."""
     env = make_assisted_env(env_id, "hitld", policy, every, **env_kwargs)
     base = env.unwrapped
-    clock = _Clock()
+    clock = StageClock()
     original_predict = policy.predict
     policy.predict = clock.wrap("policy", original_predict)
     base.world.step = clock.wrap("physics", base.world.step)
-    point_cloud = base.point_cloud
-
-    def timed_point_cloud() -> np.ndarray:
-        # Perception is the cloud's whole cost less the camera read inside it.
-        start = time.perf_counter()
-        render_before = clock.spent["render"]
-        cloud = point_cloud()
-        clock.spent["perception"] += time.perf_counter() - start - (clock.spent["render"] - render_before)
-        return cloud
-
-    base.point_cloud = timed_point_cloud
+    base.point_cloud = clock.wrap_less("perception", base.point_cloud, inner="render")
     total = 0.0
     done = episodes = 0
     try:
