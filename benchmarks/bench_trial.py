@@ -4,6 +4,7 @@
     python benchmarks/bench_trial.py --methods cartesian --tasks Screwdriver
     python benchmarks/bench_trial.py --json out/after.json --compare out/before.json
     python benchmarks/bench_trial.py --stages     # and where each trial's steps go, ms per step
+    python benchmarks/bench_trial.py --stages --study out/study   # and what that makes of a study
 
 
 The trials are the study's own (``hitld_gym.study.runner.plan_trials`` with the default
@@ -17,7 +18,11 @@ step): the physics sub-steps, the safety controller, the camera's render, percep
 less its render), the policy, the simulated participant, and the rest (task evaluation, the
 observation, the wrappers, the runner). The first three of render, perception and policy run only
 on a method with a policy, every ``policy_every``-th tick. Each is timed by wrapping the class's
-method in this process (nothing in the package changes), so the rows stay the runner's.
+method in this process (nothing in the package changes), so the rows stay the runner's. Per method
+it then prints the stages' ms per step over its trials (weighted by steps), and with ``--study DIR``
+what those costs come to over that study's steps (``DIR/trials.csv``): each stage's minutes of
+wall time on the study's workers (``DIR/study.json``), i.e. how long the study would take if only
+that stage ran, against its measured ``wall_s``.
 """
 
 from __future__ import annotations
@@ -32,6 +37,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+import pandas as pd
 import torch
 
 from hitld_gym.bench.loop import StageClock
@@ -103,6 +109,45 @@ def run(
     return rows
 
 
+def stage_costs(rows: list[dict[str, Any]]) -> dict[str, dict[str, float]]:
+    """Per method: each stage's ms per step over that method's timed rows, weighted by their steps."""
+    costs: dict[str, dict[str, float]] = {}
+    for method in dict.fromkeys(r["method"] for r in rows):
+        mine = [r for r in rows if r["method"] == method]
+        steps = sum(r["steps"] for r in mine)
+        costs[method] = {
+            stage: sum(r["stage_ms_per_step"][stage] * r["steps"] for r in mine) / steps for stage in STAGES
+        }
+    return costs
+
+
+def extrapolate(costs: dict[str, dict[str, float]], study: Path) -> dict[str, Any]:
+    """Minutes of the study in ``study`` that each stage accounts for, at ``costs`` per step.
+
+    Each method's steps in the study's trials.csv times its stage costs, summed over methods and
+    divided among the study's workers (a lower bound on what the stage costs in wall time: the
+    workers are taken as always busy).
+    """
+    trials = pd.read_csv(study / "trials.csv")
+    info = json.loads((study / "study.json").read_text())
+    workers = int(info["config"]["workers"])
+    steps = trials.groupby("method")["steps"].sum().to_dict()
+    missing = sorted(set(steps) - set(costs))
+    if missing:
+        raise SystemExit(f"{study}: methods {missing} were not timed here; add them to --methods")
+    minutes = {
+        stage: sum(n * costs[m][stage] for m, n in steps.items()) / 1000.0 / workers / 60.0
+        for stage in STAGES
+    }
+    return {
+        "study": str(study),
+        "workers": workers,
+        "steps": {m: int(n) for m, n in steps.items()},
+        "stage_minutes": minutes,
+        "measured_minutes": float(info["wall_s"]) / 60.0,
+    }
+
+
 def differences(rows: list[dict[str, Any]], reference: list[dict[str, Any]]) -> list[str]:
     """Each field (``TIMING_FIELDS`` aside) in which a trial differs from ``reference``."""
     ignore = set(TIMING_FIELDS)
@@ -134,7 +179,12 @@ def main(argv: list[str] | None = None) -> int:
         "--compare", type=Path, help="a JSON file this script wrote: check the rows are equal"
     )
     parser.add_argument("--stages", action="store_true", help="also time each stage of a step (ms per step)")
+    parser.add_argument(
+        "--study", type=Path, help="with --stages: a study's output directory; what each stage costs it"
+    )
     args = parser.parse_args(argv)
+    if args.study is not None and not args.stages:
+        parser.error("--study needs --stages")
     # Read before anything is written: --json may name the same file.
     reference = None if args.compare is None else json.loads(args.compare.read_text())["trials"]
     torch.set_num_threads(1)  # as the study's worker processes run
@@ -150,6 +200,18 @@ def main(argv: list[str] | None = None) -> int:
         "trials": rows,
     }
     print(f"total: {total_steps} steps in {total_wall:.2f} s, {result['ms_per_step']:.2f} ms/step")
+    if args.stages:
+        result["stage_ms_per_step"] = stage_costs(rows)
+        print(f"{'ms per step':<12}" + "".join(f"{stage:>12}" for stage in STAGES))
+        for method, cost in result["stage_ms_per_step"].items():
+            print(f"{method:<12}" + "".join(f"{cost[stage]:12.3f}" for stage in STAGES))
+    if args.study is not None:
+        result["study"] = study = extrapolate(result["stage_ms_per_step"], args.study)
+        print(
+            f"{args.study}: {sum(study['steps'].values())} steps on {study['workers']} workers, "
+            f"{study['measured_minutes']:.1f} min measured; minutes per stage at these costs:"
+        )
+        print("  " + "  ".join(f"{stage} {m:.1f}" for stage, m in study["stage_minutes"].items()))
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(result, indent=2) + "\n")
     if reference is None:

@@ -220,3 +220,27 @@ def test_bench_trial_stages_partition_the_step_and_leave_the_trial_unchanged() -
     assert all(stages[s] > 0 for s in bench_trial.STAGES if s != "rest")
     # The classes are as they were.
     assert [getattr(cls, name) for cls, name, _ in bench_trial._TIMED] == originals
+
+
+def test_bench_trial_extrapolates_stage_costs_over_a_study(tmp_path) -> None:
+    import importlib.util
+    import json
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_trial.py"
+    spec = importlib.util.spec_from_file_location("bench_trial", path)
+    bench_trial = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench_trial)
+    rows = [
+        {"method": "a", "steps": 100, "stage_ms_per_step": dict.fromkeys(bench_trial.STAGES, 1.0)},
+        {"method": "a", "steps": 300, "stage_ms_per_step": dict.fromkeys(bench_trial.STAGES, 3.0)},
+        {"method": "b", "steps": 50, "stage_ms_per_step": dict.fromkeys(bench_trial.STAGES, 2.0)},
+    ]
+    costs = bench_trial.stage_costs(rows)
+    assert costs["a"]["physics"] == pytest.approx(2.5) and costs["b"]["rest"] == pytest.approx(2.0)
+    (tmp_path / "trials.csv").write_text("method,steps\na,60000\nb,30000\na,60000\n")
+    (tmp_path / "study.json").write_text(json.dumps({"config": {"workers": 2}, "wall_s": 600.0}))
+    study = bench_trial.extrapolate(costs, tmp_path)
+    # (120000 x 2.5 + 30000 x 2.0) ms on 2 workers = 180 s = 3 minutes per stage.
+    assert study["stage_minutes"]["physics"] == pytest.approx(3.0)
+    assert study["measured_minutes"] == pytest.approx(10.0) and study["steps"] == {"a": 120000, "b": 30000}
