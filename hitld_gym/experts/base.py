@@ -131,11 +131,10 @@ class ScriptedExpert:
 
     def _advance(self) -> None:
         assert self._plan is not None
-        self._current = next(self._plan, None)
-        if self._current is not None and not self.demonstrating and self._current.task_rot_tol_deg is not None:
-            self._current = replace(
-                self._current, rot_tol_deg=max(self._current.rot_tol_deg, self._current.task_rot_tol_deg)
-            )
+        wp = next(self._plan, None)
+        if wp is not None and not self.demonstrating and wp.task_rot_tol_deg is not None:
+            wp = replace(wp, rot_tol_deg=max(wp.rot_tol_deg, wp.task_rot_tol_deg))
+        self._current = wp
         self._reached_at = None
         self._moving_at = self.env.time_s
         if self._current is not None and self._current.euler is not None:
