@@ -1,7 +1,7 @@
 """How far off can the hand's orientation be on Unstack Cubes and the task still succeed?
 
-    python scripts/unstack_orientation_tolerance.py                  # yaw and tilt, 5 seeds each
-    python scripts/unstack_orientation_tolerance.py --offsets 0 10 20 30 --seeds 3 --json out/tol.json
+    python scripts/unstack_orientation_tolerance.py       # 10, 15, 20 degrees on every axis, seeds 0-3
+    python scripts/unstack_orientation_tolerance.py --axes yaw --offsets 0 30 --seeds 2 --json out/tol.json
 
 Runs the scripted expert through whole episodes (state mode, the default scene randomisation)
 with every orientation target of its plan turned by a fixed offset: about the vertical (``yaw``:
@@ -75,9 +75,9 @@ def episode(axis: str, offset_deg: float, seed: int, limit_s: float) -> bool:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--axes", nargs="+", choices=AXES, default=list(AXES))
-    parser.add_argument("--offsets", nargs="+", type=float, default=[0, 10, 15, 20, 30], help="degrees")
-    parser.add_argument("--seeds", type=int, default=5, help="episodes per cell (seeds 0..N-1)")
-    parser.add_argument("--limit-s", type=float, default=90.0, help="simulated seconds per episode")
+    parser.add_argument("--offsets", nargs="+", type=float, default=[10, 15, 20], help="degrees")
+    parser.add_argument("--seeds", type=int, default=4, help="episodes per cell (seeds 0..N-1)")
+    parser.add_argument("--limit-s", type=float, default=60.0, help="simulated seconds per episode")
     parser.add_argument("--json", type=Path, help="also write the table here")
     args = parser.parse_args(argv)
     table: dict[str, dict[str, int]] = {}
