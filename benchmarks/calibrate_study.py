@@ -10,13 +10,17 @@ the prior centres (``PRIOR_CENTRES``: one KLM mental operator each). A trial's t
 decision is a pause of no input, so ``dT/dc_pace = (the participant's pace_s / c_pace) × paces``
 and likewise for ``decide_s`` (the trial table counts ``paces`` and ``decide_units``). A bounded
 linear least-squares step on the three tasks' mean times (Gauss-Newton) gives new centres; the
-pilot is rerun at them (``--iterations``) and the last step is kept. Every pilot uses the same
-participants, scenes and noise seeds.
+pilot is rerun at them (``--iterations`` pilots in all). A step is only a proposal: the fit keeps
+the centres of the pilot that came nearest the paper (the least sum of squared differences of
+the three tasks' mean times, what the step minimises), never an unmeasured step, because the problem is noisy and nearly
+one-dimensional (the tasks' counts of paces and decisions are nearly proportional), so a step can
+overshoot. Every pilot uses the same participants, scenes and noise seeds.
 
     python benchmarks/calibrate_study.py --method cartesian --participants 12 --workers 2 \\
         --out out/calibration --write
 
-writes ``out/calibration/fit.json`` (every iteration: centres, pilot times, the paper's) and, with
+writes ``out/calibration/fit.json`` (every pilot: centres, times, error, next step; the paper's
+times) and, with
 ``--write``, ``hitld_gym/operators/calibration.json`` (the frozen centres the study reads).
 """
 
@@ -86,6 +90,12 @@ def gauss_newton_step(trials: pd.DataFrame, method: str, centres: dict[str, floa
     return {n: round(float(c), 3) for n, c in zip(FITTED, now + step, strict=True)}
 
 
+def pilot_error(times: dict[str, float], paper: dict[str, float]) -> float:
+    """How far a pilot's mean task times are from the paper's (s²): the sum of squared differences,
+    the quantity the Gauss-Newton step minimises."""
+    return round(sum((times[t] - paper[t]) ** 2 for t in paper), 1)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--method", default="cartesian", help="the one method fitted (default cartesian)")
@@ -108,19 +118,24 @@ def main(argv: list[str] | None = None) -> int:
     if args.participants < 1 or args.iterations < 1 or args.workers < 1:
         parser.error("--participants, --iterations and --workers must be >= 1")
     out = Path(args.out)
+    paper = {t: PAPER_TABLE_I[(t, args.method)][0] for t in TASKS}
     centres = {n: float(PRIOR_CENTRES[n]) for n in FITTED}  # the same command, the same fit
     history = []
     for it in range(args.iterations):
         trials = run_pilot(args.method, centres, args, out / f"iter{it}")
         times = {t: round(float(trials.loc[trials["task"] == t, "time_s"].mean()), 1) for t in TASKS}
         new = gauss_newton_step(trials, args.method, centres)
-        history.append({"centres": centres, "pilot_time_s": times, "next_centres": new})
+        error = pilot_error(times, paper)
+        history.append({"centres": centres, "pilot_time_s": times, "error": error, "next_centres": new})
         print(json.dumps(history[-1]))
         centres = new
+    kept = min(range(len(history)), key=lambda i: history[i]["error"])
+    centres = history[kept]["centres"]
+    print(f"kept pilot {kept + 1} of {len(history)}: {json.dumps(centres)}")
     fit = {
         "method": args.method,
         "fitted": list(FITTED),
-        "paper_time_s": {t: PAPER_TABLE_I[(t, args.method)][0] for t in TASKS},
+        "paper_time_s": paper,
         "pilot": {"participants": args.participants, "trials": 1, "seed": args.seed},
         "iterations": history,
         "centres": centres,

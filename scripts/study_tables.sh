@@ -23,7 +23,7 @@ demo() {
     run "$BIN/hitld" study --quick --workers "$WORKERS" --out out/demo/study --overwrite --no-progress
 }
 calibrate() {
-    run "$BIN/python" benchmarks/calibrate_study.py --method cartesian --participants 12 --iterations 2 \
+    run "$BIN/python" benchmarks/calibrate_study.py --method cartesian --participants 12 --iterations 3 \
         --workers "$WORKERS" --out out/calibration --write
 }
 full() {

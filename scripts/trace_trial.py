@@ -13,8 +13,9 @@ hand ("rotation"), and the sub-goal's position and orientation tolerances. An at
 success, the env's failure, the participant's reason for asking for a reset, or the time limit.
 ``--log S`` also prints the hand's state every S seconds: the distance to the sub-goal (with Point
 and Go also the sideways error off the planned heading's line, and whether the participant is
-backing away to come in again), the yaw and the tilt still to turn, the mode and the stick
-deflections.
+backing away to come in again), the yaw and the tilt still to turn, how far the hand's approach
+axis is from pointing straight down and how fast the hand turns, how far a held object sits from
+level (where the task measures it: Shape Match's piece), the mode and the stick deflections.
 
 Used for the traces in docs/study.md ("Held-out validation").
 """
@@ -134,10 +135,16 @@ def _state_line(now: float, attempt: int, subgoal: int, operator: Any, wp: Any, 
         heading = operator._heading(target)
         sideways = float(np.cos(heading) * delta[1] - np.sin(heading) * delta[0])
         line += f"(sideways {1000.0 * sideways:6.1f} mm{', backing' if operator._backing else ''})  "
-    return line + (
+    line += (
         f"yaw {np.degrees(np.linalg.norm(yaw)):6.2f} deg  tilt {np.degrees(np.linalg.norm(tilt)):6.2f} deg  "
-        f"{info['mode']:<11} sticks {np.round(operator._axes, 2).tolist()}"
     )
+    approach = Rotation.from_quat(quat).apply([0.0, 0.0, 1.0])
+    turning = np.degrees(np.linalg.norm(operator.interface.unwrapped.robot.tool_velocity()[1]))
+    line += f"hand {np.degrees(np.arccos(np.clip(-approach[2], -1.0, 1.0))):5.1f} deg off down, turning {turning:5.1f} deg/s  "
+    held = operator.expert.held_tilt_deg() if wp.gripper > 0 else None
+    if held is not None:
+        line += f"held {held:5.1f} deg off level  "
+    return line + f"{info['mode']:<11} sticks {np.round(operator._axes, 2).tolist()}"
 
 
 def _summary(result: dict[str, Any]) -> str:

@@ -464,3 +464,65 @@ def test_lessons_of_a_trial_carry_into_the_next_trial_of_the_same_block():
     rows = run_block(impatient)
     assert rows[0]["resets"] >= 1 and "lost" in rows[0]["reset_reasons"]
     assert rows[0]["lessons"] == "wait_orientation" and rows[1]["lessons"] == "wait_orientation"
+
+
+def test_a_participant_who_sees_the_piece_miss_the_hole_starts_again_at_once():
+    """A near miss placed by hand: just after the release the piece lies flat over the hole but
+    turned 45 degrees off it, resting on the plate. The plan then ends without success; the
+    participant looks (its pace) and asks for a reset as "missed", long before its patience."""
+    env = make_method_env("HITLD/ShapeMatch-v0", "oracle", obs_mode="state", max_episode_steps=2000)
+    params = OperatorParams(eps=0.0, p_lag=0.0, pace_s=0.5, patience_s=30.0)
+    operator = SimulatedOperator(env, params, seed=0)
+    env.reset(seed=0)
+    operator.reset()
+    base = env.unwrapped
+    task = base.task
+    held, placed, done_at = False, False, None
+    for _ in range(2000):
+        _, _, terminated, _, info = env.step(operator.act())
+        assert not info["is_success"] and info["failure"] is None
+        wp = operator.expert.waypoint
+        held = held or (wp is not None and wp.gripper > 0)
+        if held and not placed and wp is not None and wp.gripper < 0 and not task.touched(base.robot):
+            placed = True  # the gripper has let go: lay the piece on the plate, 45 degrees off the hole
+            centre = task.hole_centre()
+            task.place_piece(centre[:2], z=task.plate_top + task.bar_half[2], yaw=task.hole_yaw() + np.pi / 4)
+        if operator.expert.done and done_at is None:
+            done_at = base.time_s
+        if operator.wants_reset:
+            break
+        assert not terminated
+    on_plate = not task.inserted()
+    waited = base.time_s - done_at if done_at is not None else None
+    env.close()
+    assert placed and waited is not None, "the plan reached its release and ended"
+    assert operator.wants_reset and operator.give_up_reason == "missed"
+    assert on_plate  # the participant saw it right
+    assert params.pace_s - base.control_dt <= waited < params.pace_s + 0.1
+
+
+def test_lifting_after_the_grasp_and_backing_out_after_the_release_take_no_look_of_their_own():
+    env = make_method_env("HITLD/ShapeMatch-v0", "oracle", obs_mode="state", max_episode_steps=2000)
+    operator = SimulatedOperator(env, OperatorParams(eps=0.0, p_lag=0.0, pace_s=0.5), seed=0)
+    env.reset(seed=0)
+    operator.reset()
+    # Per sub-goal of the plan: whether the one before it closed or opened the gripper, and how
+    # many looks the participant took on arriving at it.
+    looks: list[tuple[bool, int]] = []
+    current, gripper, changed, paces = None, -1.0, False, 0
+    for _ in range(2000):
+        action = operator.act()
+        wp = operator.expert.waypoint
+        if wp is not current and wp is not None:
+            looks.append((changed, operator.paces - paces))
+            changed, gripper = wp.gripper != gripper, wp.gripper
+            current, paces = wp, operator.paces
+        _, _, terminated, _, info = env.step(action)
+        if terminated:
+            break
+    env.close()
+    assert info["is_success"]
+    after_grip = [n for follows, n in looks if follows]
+    others = [n for follows, n in looks if not follows]
+    assert after_grip and all(n == 0 for n in after_grip)  # the lift after the close (and so on)
+    assert len(others) >= 8 and all(n == 1 for n in others)  # every other sub-goal: one look

@@ -30,7 +30,11 @@ What the operator knows and what it does:
   False) it drives translation and the gripper only, and waits for the orientation to settle before
   grasping or releasing: the expert's ``owns_orientation=False`` mode.
 * **Pacing.** At every new sub-goal of the plan it stops to look and decide (``pace_s``, no input),
-  whatever the method.
+  whatever the method, except the one right after closing or opening the gripper: lifting what it
+  has just grasped, or backing out of what it has just let go, is anticipated by the grasp or the
+  release (the Keystroke-Level Model's rule that an operator fully anticipated by the one before it
+  gets no mental preparation of its own; docs/sources.md). So it does not hold a grasped piece on
+  the table while it thinks.
 * **Choosing a rotation.** Each time it enters a mode that only turns the hand it first decides
   which axes to turn about and which way: ``decide_s`` per axis the needed rotation involves (in
   that mode's own axes: Cartesian's base roll/pitch/yaw, Point and Go's hand-aligned frame). With
@@ -51,6 +55,10 @@ What the operator knows and what it does:
   a reset to grasp again (``regrasps``; ``give_up_reason`` ``"tilted_grasp"``): the tasks count a
   lifted object put back down as a failure, so a regrasp is a reset, taken before carrying the
   object to a goal it cannot be fitted to.
+* **Seeing the outcome.** At the end of the plan it looks once more (``pace_s``); the trial still
+  going on then means the task is not done (the piece lies on the plate instead of in the box), and
+  it asks at once for a reset (``give_up_reason`` ``"missed"``) instead of waiting out its patience
+  with nothing left to do.
 * **Learning from failures.** :meth:`learn` records what caused a failed attempt in
   :attr:`lessons`, which a later attempt or trial starts with (the study passes them on). With the
   hand not its own to turn, a novice grasps as soon as the hand is in place; after a failure or a
@@ -406,6 +414,7 @@ class SimulatedOperator:
         self._script: deque[tuple[np.ndarray | None, bool]] = deque()
         self._switch_ticks_total = max(1, round(self.switch_s * hz))
         self._waypoint: Waypoint | None = None
+        self._grip_waypoint: Waypoint | None = None
         self._progress_at = base.time_s
         self._distance = 0.0
         self._in_position = False
@@ -422,7 +431,8 @@ class SimulatedOperator:
         self.give_up_reason = "lost"
 
     def learn(self, reason: str) -> None:
-        """Take the lesson of a failed attempt (``reason``: the env's failure, or ``"lost"``).
+        """Take the lesson of a failed attempt (``reason``: the env's failure, or the participant's
+        own :attr:`give_up_reason`: ``"lost"``, ``"tilted_grasp"``, ``"missed"``).
 
         Where the hand is not its own to turn, any failure teaches it to wait for the orientation
         at pick-up (``"wait_orientation"``): the one behaviour the participant controls that leaves
@@ -440,13 +450,26 @@ class SimulatedOperator:
         self.expert.act()  # advances through the plan as the hand reaches its waypoints
         wp = self.expert.waypoint
         if wp is not self._waypoint:
+            # The motion right after closing or opening the gripper (lifting, backing out) is
+            # anticipated by it: no look of its own.
+            continues = self._waypoint is not None and self._waypoint is self._grip_waypoint
+            if wp is not None and self._waypoint is not None and wp.gripper != self._waypoint.gripper:
+                self._grip_waypoint = wp
             self._waypoint = wp
             self._progress_at = base.time_s
             self._reverse = self._backing = False
-            if wp is not None:  # look at the new sub-goal and decide how to go about it
+            # Look at the new sub-goal and decide how to go about it; at the end of the plan, look
+            # at the outcome.
+            if not continues:
                 self.paces += 1
                 self._pause(self.params.pace_s)
         self._look_at_grasp(wp)
+        if wp is None and not self._script:
+            # The plan is done and the trial goes on, so the task is not: the participant has seen
+            # the piece lie on the plate (or the cube beside the target) and starts again at once,
+            # instead of waiting out its patience.
+            self.give_up_reason = "missed"
+            self.wants_reset = True
         if base.time_s - self._progress_at > self.params.patience_s:
             self.wants_reset = True
         pending = self._decide(wp)
