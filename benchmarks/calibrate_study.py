@@ -11,17 +11,18 @@ decision is a pause of no input, so ``dT/dc_pace = (the participant's pace_s / c
 and likewise for ``decide_s`` (the trial table counts ``paces`` and ``decide_units``). A bounded
 linear least-squares step on the three tasks' mean times (Gauss-Newton) gives new centres; the
 pilot is rerun at them (``--iterations`` pilots in all). A step is only a proposal: the fit keeps
-the centres of the pilot that came nearest the paper (the least sum of squared differences of
-the three tasks' mean times, what the step minimises), never an unmeasured step, because the problem is noisy and nearly
-one-dimensional (the tasks' counts of paces and decisions are nearly proportional), so a step can
-overshoot. Every pilot uses the same participants, scenes and noise seeds.
+the centres of the pilot that came nearest the paper (the least sum of squared differences of the
+three tasks' mean times, what the step minimises), never an unmeasured step, because the problem
+is noisy and nearly one-dimensional (the tasks' counts of paces and decisions are nearly
+proportional), so a step can overshoot. Every pilot uses the same participants, scenes and noise
+seeds.
 
     python benchmarks/calibrate_study.py --method cartesian --participants 12 --workers 2 \\
         --out out/calibration --write
 
 writes ``out/calibration/fit.json`` (every pilot: centres, times, error, next step; the paper's
-times) and, with
-``--write``, ``hitld_gym/operators/calibration.json`` (the frozen centres the study reads).
+times) and, with ``--write``, ``hitld_gym/operators/calibration.json`` (the frozen centres the
+study reads).
 """
 
 from __future__ import annotations

@@ -1,6 +1,11 @@
-"""Shared fixtures: every sim env id, built through gym.make as users do."""
+"""Shared fixtures: every sim env id, built through gym.make as users do; loading a script."""
 
 from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+from types import ModuleType
 
 import gymnasium as gym
 import pytest
@@ -10,6 +15,20 @@ import hitld_gym
 from hitld_gym.experts import make_expert
 
 SIM_IDS = sorted(hitld_gym.SIM_ENVS)
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def load_script(relative: str, name: str | None = None) -> ModuleType:
+    """The repository's script at ``relative`` (e.g. ``"scripts/grip_creep.py"``) as a module named
+    ``name`` (default: the file's stem), registered in ``sys.modules`` so that its dataclasses and
+    worker processes find it."""
+    path = ROOT / relative
+    spec = importlib.util.spec_from_file_location(name or path.stem, path)
+    assert spec is not None and spec.loader is not None, path
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module
+    spec.loader.exec_module(module)
+    return module
 
 
 @pytest.fixture(scope="module")

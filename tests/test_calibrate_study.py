@@ -2,21 +2,17 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 from pathlib import Path
 
 import pandas as pd
 import pytest
 
-SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "calibrate_study.py"
+from tests.conftest import load_script
 
 
 def _script():
-    spec = importlib.util.spec_from_file_location("calibrate_study", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script("benchmarks/calibrate_study.py")
 
 
 def _pilot(out: Path, centres: dict[str, float], times: dict[str, float]) -> None:

@@ -3,7 +3,6 @@ arm's first run (rehearsed on the simulated arm)."""
 
 from __future__ import annotations
 
-import importlib.util
 import subprocess
 import sys
 from pathlib import Path
@@ -11,16 +10,13 @@ from types import ModuleType
 
 import pytest
 
+from tests.conftest import load_script
+
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
 
 def load(name: str) -> ModuleType:
-    spec = importlib.util.spec_from_file_location(f"example_{name}", EXAMPLES / f"{name}.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module
-    spec.loader.exec_module(module)
-    return module
+    return load_script(f"examples/{name}.py", f"example_{name}")
 
 
 def test_sb3_example_learns_a_few_hundred_steps_with_the_oracle_assist(tmp_path) -> None:

@@ -13,6 +13,7 @@ import torch
 
 from hitld_gym.models import OrientationDiffusionPolicy
 from hitld_gym.pretrained import pretrained_path
+from tests.conftest import load_script
 
 
 @pytest.fixture(scope="module")
@@ -202,13 +203,8 @@ def test_bench_loop_and_eval_take_a_policy_precision(capsys: pytest.CaptureFixtu
 
 
 def test_bench_trial_stages_partition_the_step_and_leave_the_trial_unchanged() -> None:
-    import importlib.util
-    from pathlib import Path
 
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_trial.py"
-    spec = importlib.util.spec_from_file_location("bench_trial", path)
-    bench_trial = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(bench_trial)
+    bench_trial = load_script("benchmarks/bench_trial.py")
     plain = bench_trial.run(["hitld"], ["Screwdriver"], "P01", 1)
     originals = [getattr(cls, name) for cls, name, _ in bench_trial._TIMED]
     timed = bench_trial.run(["hitld"], ["Screwdriver"], "P01", 1, stages=True)
@@ -223,14 +219,9 @@ def test_bench_trial_stages_partition_the_step_and_leave_the_trial_unchanged() -
 
 
 def test_bench_trial_extrapolates_stage_costs_over_a_study(tmp_path) -> None:
-    import importlib.util
     import json
-    from pathlib import Path
 
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_trial.py"
-    spec = importlib.util.spec_from_file_location("bench_trial", path)
-    bench_trial = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(bench_trial)
+    bench_trial = load_script("benchmarks/bench_trial.py")
     rows = [
         {"method": "a", "steps": 100, "stage_ms_per_step": dict.fromkeys(bench_trial.STAGES, 1.0)},
         {"method": "a", "steps": 300, "stage_ms_per_step": dict.fromkeys(bench_trial.STAGES, 3.0)},

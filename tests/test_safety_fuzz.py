@@ -10,9 +10,6 @@ its links off the table and the fixed bodies, so contact forces do not move it p
 
 from __future__ import annotations
 
-import importlib.util
-import sys
-from pathlib import Path
 from types import ModuleType
 
 import gymnasium as gym
@@ -23,6 +20,7 @@ import hitld_gym
 from hitld_gym.envs.channel import OrientationChannel
 from hitld_gym.robots.gen3_lite import GEN3_LITE
 from hitld_gym.sim.controller import MotionRecord, SafetyLimits, SafetyMonitor
+from tests.conftest import load_script
 
 STEPS = 1500
 #: The arm's hand link (joint 6's child, ``end_effector_link``), the last of ``CLEARANCE_LINKS``.
@@ -30,13 +28,7 @@ HAND = 5
 
 
 def _load_fuzzer() -> ModuleType:
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / "fuzz_safety.py"
-    spec = importlib.util.spec_from_file_location("fuzz_safety", path)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module
-    spec.loader.exec_module(module)
-    return module
+    return load_script("benchmarks/fuzz_safety.py")
 
 
 fuzz = _load_fuzzer()

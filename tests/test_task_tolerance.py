@@ -2,24 +2,18 @@
 
 from __future__ import annotations
 
-import importlib.util
 from collections.abc import Iterator
-from pathlib import Path
 
 import pytest
 
 from hitld_gym.experts import ScriptedExpert, Waypoint, make_expert
 from hitld_gym.experts.unstack_cubes import UnstackCubesExpert
 from hitld_gym.operators import SimulatedOperator
-
-SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "task_tolerance.py"
+from tests.conftest import load_script
 
 
 def _script():
-    spec = importlib.util.spec_from_file_location("task_tolerance", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script("scripts/task_tolerance.py")
 
 
 class _TwoWaypoints(ScriptedExpert):

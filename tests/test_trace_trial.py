@@ -2,22 +2,13 @@
 
 from __future__ import annotations
 
-import importlib.util
-import sys
-from pathlib import Path
-
 from hitld_gym.study import runner
 from hitld_gym.study.config import StudyConfig
-
-SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "trace_trial.py"
+from tests.conftest import load_script
 
 
 def _load():
-    spec = importlib.util.spec_from_file_location("trace_trial", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["trace_trial"] = module  # its dataclasses look their module up
-    spec.loader.exec_module(module)
-    return module
+    return load_script("scripts/trace_trial.py")
 
 
 def test_the_trace_is_the_study_trial_and_accounts_for_its_time():

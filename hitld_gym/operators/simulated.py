@@ -452,7 +452,9 @@ class SimulatedOperator:
         if wp is not self._waypoint:
             # The motion right after closing or opening the gripper (lifting, backing out) is
             # anticipated by it: no look of its own.
-            continues = self._waypoint is not None and self._waypoint is self._grip_waypoint
+            continues = (
+                wp is not None and self._waypoint is not None and self._waypoint is self._grip_waypoint
+            )
             if wp is not None and self._waypoint is not None and wp.gripper != self._waypoint.gripper:
                 self._grip_waypoint = wp
             self._waypoint = wp
