@@ -526,3 +526,69 @@ def test_lifting_after_the_grasp_and_backing_out_after_the_release_take_no_look_
     others = [n for follows, n in looks if not follows]
     assert after_grip and all(n == 0 for n in after_grip)  # the lift after the close (and so on)
     assert len(others) >= 8 and all(n == 1 for n in others)  # every other sub-goal: one look
+
+
+def test_a_mode_switch_not_yet_pressed_is_dropped_when_its_sub_goal_is_reached():
+    """A switch into rotation mode is scripted for one sub-goal; the hand reaches it (the plan
+    moves on) before the press. The participant decides afresh: it looks at the new sub-goal and
+    does not press the button it meant to press for the old one."""
+    env = make_method_env("HITLD/Screwdriver-v0", "cartesian", max_episode_steps=100)
+    params = OperatorParams(switch_s=0.5, decide_s=1.0, p_wrong=0.0, pace_s=0.5, eps=0.0, p_lag=0.0)
+    operator = SimulatedOperator(env, params, seed=0)
+    env.reset(seed=0)
+    operator.reset()
+    operator.act()  # the first sub-goal: a look
+    operator._script.clear()
+    operator._plan_switch(np.array([0, 0, 0, 0, 0, 0.5]))
+    assert sum(press for _, press in operator._script) == 1
+    operator._waypoint = None  # as if the sub-goal the switch was for had just been reached
+    operator.act()
+    hz = env.unwrapped.control_hz
+    env.close()
+    assert sum(press for _, press in operator._script) == 0
+    assert _scripted_idle_ticks(operator) == round(params.pace_s * hz) - 1  # only the new look
+    assert operator.paces == 2
+
+
+def _pivot_in_the_pads(base, degrees: float) -> None:
+    """Turn the Shape Match piece about the pads' closing axis through the tool point, as a
+    piece that slips in the pads does."""
+    task = base.task
+    tool_pos, tool_quat = base.robot.tool_pose()
+    axis = Rotation.from_quat(tool_quat).apply([1.0, 0.0, 0.0])
+    turn = Rotation.from_rotvec(np.radians(degrees) * axis)
+    pos, quat = task.piece_pose()
+    base.world.sim.resetBasePositionAndOrientation(
+        task.piece, tool_pos + turn.apply(pos - tool_pos), (turn * Rotation.from_quat(quat)).as_quat()
+    )
+
+
+def test_an_assisted_participant_regrasps_when_the_piece_pivots_on_the_way_over():
+    """The participant keeps watching the held piece after the look at the lift: a pivot in the
+    pads on the way over the box (which the hand it does not turn cannot level) is a regrasp at
+    once; a small one (the near miss) is not."""
+    env = make_method_env("HITLD/ShapeMatch-v0", "oracle", obs_mode="state", max_episode_steps=2000)
+    operator = SimulatedOperator(env, OperatorParams(eps=0.0, p_lag=0.0, pace_s=0.5), seed=0)
+    env.reset(seed=0)
+    operator.reset()
+    base = env.unwrapped
+    closed_z = None
+    for _ in range(2000):
+        env.step(operator.act())
+        wp = operator.expert.waypoint
+        z = float(base.robot.tool_pose()[0][2])
+        if wp is not None and wp.gripper > 0:
+            closed_z = z if closed_z is None else closed_z
+            if z > closed_z + 2.5 * SimulatedOperator.LOOK_LIFT_M:
+                break
+    assert closed_z is not None and not operator.wants_reset, "lifted level, well past the first look"
+    _pivot_in_the_pads(base, 8.0)
+    operator.act()
+    small = operator.wants_reset
+    _pivot_in_the_pads(base, 20.0)
+    operator.act()
+    tilt = operator.expert.held_tilt_deg()
+    env.close()
+    assert not small
+    assert tilt > SimulatedOperator.REGRASP_TILT_DEG
+    assert operator.wants_reset and operator.give_up_reason == "tilted_grasp" and operator.regrasps == 1

@@ -34,7 +34,11 @@ What the operator knows and what it does:
   has just grasped, or backing out of what it has just let go, is anticipated by the grasp or the
   release (the Keystroke-Level Model's rule that an operator fully anticipated by the one before it
   gets no mental preparation of its own; docs/sources.md). So it does not hold a grasped piece on
-  the table while it thinks.
+  the table while it thinks. Arriving at a new sub-goal it also drops what it still meant to do
+  for the old one (a mode switch not yet pressed, an axis choice, the rest of a look): its reason
+  has gone, so a switch decided just before a grasp does not run on with the piece in the pads.
+  A look thus ends where the plan moves on by itself: at a grasp the gripper is pressed on arrival
+  and the look lasts until the grasp has settled (the waypoint's ``dwell_s``).
 * **Choosing a rotation.** Each time it enters a mode that only turns the hand it first decides
   which axes to turn about and which way: ``decide_s`` per axis the needed rotation involves (in
   that mode's own axes: Cartesian's base roll/pitch/yaw, Point and Go's hand-aligned frame). With
@@ -50,11 +54,13 @@ What the operator knows and what it does:
   deflects, for ``UNWIND_S``, the axis of the current mode that turns that joint away from its
   limit fastest (an axis that only turns the hand, where the mode has one).
 * **Seeing the grasp.** Where the method cannot correct a tilted grasp (the hand is not its own to
-  turn), it looks at the held object once the hand has lifted ``LOOK_LIFT_M``; tilted more than
-  ``REGRASP_TILT_DEG`` (:meth:`~hitld_gym.experts.ScriptedExpert.held_tilt_deg`) it asks at once for
-  a reset to grasp again (``regrasps``; ``give_up_reason`` ``"tilted_grasp"``): the tasks count a
-  lifted object put back down as a failure, so a regrasp is a reset, taken before carrying the
-  object to a goal it cannot be fitted to.
+  turn), it watches the held object from the moment the hand has lifted it ``LOOK_LIFT_M`` until
+  it lets go; once it sits tilted more than ``REGRASP_TILT_DEG``
+  (:meth:`~hitld_gym.experts.ScriptedExpert.held_tilt_deg`), at the lift or later on the way (a
+  piece that pivots in the pads while the hand turns), it asks at once for a reset to grasp again
+  (``regrasps``; ``give_up_reason`` ``"tilted_grasp"``): the tasks count a lifted object put back
+  down as a failure, so a regrasp is a reset, taken before carrying the object on to a goal it
+  cannot be fitted to.
 * **Seeing the outcome.** At the end of the plan it looks once more (``pace_s``); the trial still
   going on then means the task is not done (the piece lies on the plate instead of in the box), and
   it asks at once for a reset (``give_up_reason`` ``"missed"``) instead of waiting out its patience
@@ -292,10 +298,11 @@ class SimulatedOperator:
             counts Point and Go and Cartesian together); shortens mode switches.
         lessons: what earlier trials taught the participant (see :meth:`learn`).
 
-    Counters of the current trial (all attempts): ``paces`` (look-and-decide pauses taken),
+    Counters of the current trial (all attempts): ``paces`` (look-and-decide pauses begun),
     ``decisions`` (entries into a rotation mode that needed a choice of axes), ``decide_units``
-    (``decide_s`` pauses taken: one per involved axis, one more after each wrong first choice),
-    ``wrong_choices``, ``limit_hits``, ``regrasps``.
+    (``decide_s`` pauses scripted: one per involved axis, one more after each wrong first choice),
+    ``wrong_choices``, ``limit_hits``, ``regrasps``. A look or decision dropped at a new sub-goal
+    (see "Pacing") is still counted.
     """
 
     #: The mode in use keeps being used while it realises at least this share of the wanted motion.
@@ -328,7 +335,7 @@ class SimulatedOperator:
     HIT_S = 1.0
     #: How long (s) it deflects the unwinding axis after a hit.
     UNWIND_S = 1.5
-    #: It looks at the held object once the hand is this far (m) above where it closed the gripper.
+    #: It watches the held object once the hand is this far (m) above where it closed the gripper.
     LOOK_LIFT_M = 0.02
     #: It regrasps an object held tilted more than this (degrees) when it cannot turn the hand
     #: (an assumption: the cross must go through its hole nearly level).
@@ -425,7 +432,7 @@ class SimulatedOperator:
         self._backing = False
         self._blocked_s = 0.0
         self._closed_z: float | None = None
-        self._looked = False
+        self._lifted = False
         self.wants_reset = False
         #: Why the participant asks for a reset (read with ``wants_reset``).
         self.give_up_reason = "lost"
@@ -460,6 +467,9 @@ class SimulatedOperator:
             self._waypoint = wp
             self._progress_at = base.time_s
             self._reverse = self._backing = False
+            # What it had still to do for the old sub-goal (a mode switch not yet pressed, an axis
+            # choice, the rest of a look) has lost its reason: it decides afresh for the new one.
+            self._script.clear()
             # Look at the new sub-goal and decide how to go about it; at the end of the plan, look
             # at the outcome.
             if not continues:
@@ -491,20 +501,20 @@ class SimulatedOperator:
             self.expert.settle_s = 0.0 if picking else ScriptedExpert.SETTLED_S
 
     def _look_at_grasp(self, wp: Waypoint | None) -> None:
-        """Once lifted, look at how the object sits in the hand; regrasp if it cannot be corrected."""
+        """From the lift until the release, watch how the object sits in the hand; regrasp once it
+        sits tilted beyond what the method can correct."""
         assert self.expert is not None
-        closed = wp is not None and wp.gripper > 0
-        if not closed:
-            self._closed_z, self._looked = None, False
+        if wp is None or wp.gripper <= 0:
+            self._closed_z, self._lifted = None, False
+            return
+        if self.owns_orientation or self.wants_reset:
             return
         z = float(self.interface.unwrapped.robot.tool_pose()[0][2])
         if self._closed_z is None:
             self._closed_z = z
-        if self._looked or z < self._closed_z + self.LOOK_LIFT_M:
-            return
-        self._looked = True
-        tilt = self.expert.held_tilt_deg()
-        if self.owns_orientation or tilt is None or tilt <= self.REGRASP_TILT_DEG:
+        self._lifted = self._lifted or z >= self._closed_z + self.LOOK_LIFT_M
+        tilt = self.expert.held_tilt_deg() if self._lifted else None
+        if tilt is None or tilt <= self.REGRASP_TILT_DEG:
             return
         # Setting a lifted object down counts as a failure in these tasks (a piece put back on the
         # table is "dropped_off_box"), so the regrasp is a reset asked for at once, instead of
