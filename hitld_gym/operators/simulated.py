@@ -74,7 +74,11 @@ What the operator knows and what it does:
   :attr:`lessons`, which a later attempt or trial starts with (the study passes them on). With the
   hand not its own to turn, a novice grasps as soon as the hand is in place; after a failure or a
   regrasp (lesson ``"wait_orientation"``) it waits at pick-up until the orientation has settled for
-  ``WAIT_S``, as the paper's HITL-D users learned to after their first Shape Match trial.
+  ``WAIT_S``, as the paper's HITL-D users learned to after their first Shape Match trial. Turning
+  the hand itself, it makes a far turn (``TURN_FIRST_DEG``) on the way to a sub-goal; once it has
+  got stuck with the arm at a singularity (``give_up_reason`` ``"stuck"``: no progress for its
+  patience, the hand no longer following the stick), it waits with that turn until the hand is
+  within ``NEAR_M`` of the sub-goal's height (lesson ``"turn_low"``).
 * **Human limits**, each participant's own (:class:`OperatorParams`, drawn by
   :func:`draw_participants`): a reaction delay (what it decides reaches the stick ``reaction_s``
   later; it compensates with an internal forward model of the commands still in flight), lag (with
@@ -318,7 +322,8 @@ class SimulatedOperator:
     NEAR_M = 0.05
     #: Turn the hand first, before travelling, when it is this far (degrees) from the plan's orientation.
     TURN_FIRST_DEG = 30.0
-    #: ... once within this distance (m) of the waypoint ...
+    #: ... once within this distance (m) of the waypoint (with the lesson ``"turn_low"``, and within
+    #: ``NEAR_M`` of its height) ...
     TURN_FIRST_M = 0.15
     #: ... and keep turning until within this (degrees).
     TURN_DONE_DEG = 8.0
@@ -449,14 +454,28 @@ class SimulatedOperator:
 
     def learn(self, reason: str) -> None:
         """Take the lesson of a failed attempt (``reason``: the env's failure, or the participant's
-        own :attr:`give_up_reason`: ``"lost"``, ``"tilted_grasp"``, ``"missed"``).
+        own :attr:`give_up_reason`: ``"lost"``, ``"stuck"``, ``"tilted_grasp"``, ``"missed"``).
 
         Where the hand is not its own to turn, any failure teaches it to wait for the orientation
         at pick-up (``"wait_orientation"``): the one behaviour the participant controls that leaves
-        the assistance too little time.
+        the assistance too little time. Where it turns the hand itself, getting stuck with the arm
+        at a singularity teaches it to make the big turn before travelling only once the hand is
+        down at the sub-goal's height (``"turn_low"``): turning a level hand to point down high
+        above the object lifts the wrist until the arm stands straight.
         """
         if not self.owns_orientation:
             self.lessons.add("wait_orientation")
+        elif reason == "stuck":
+            self.lessons.add("turn_low")
+
+    def _hand_stuck(self) -> bool:
+        """Whether the arm is at a singularity, where the hand no longer goes the way the stick
+        sends it: the Jacobian's smallest singular value below the controller's
+        ``singular_threshold``, where its damping trades the commanded direction for bounded joint
+        speeds (an arm stretched straight, a wrist whose joints 4 and 6 line up)."""
+        base = self.interface.unwrapped
+        sigma = np.linalg.svd(base.robot.jacobian(), compute_uv=False)[-1]
+        return bool(sigma < base.controller.singular_threshold)
 
     def act(self) -> np.ndarray:
         """The interface action for this tick (axes, then buttons)."""
@@ -494,6 +513,8 @@ class SimulatedOperator:
             self.wants_reset = True
         if base.time_s - self._progress_at > self.params.patience_s:
             self.wants_reset = True
+            if self._hand_stuck():
+                self.give_up_reason = "stuck"
         pending = self._decide(wp)
         self._fifo.append(pending)
         return self._fifo.popleft().action.astype(np.float32)
@@ -775,7 +796,11 @@ class SimulatedOperator:
         other_deg = float(np.degrees(np.linalg.norm(other)))
         if aligned:
             self._turning = False
-        elif other_deg > self.TURN_FIRST_DEG and dist < self.TURN_FIRST_M:
+        elif (
+            other_deg > self.TURN_FIRST_DEG
+            and dist < self.TURN_FIRST_M
+            and ("turn_low" not in self.lessons or abs(error[2]) < self.NEAR_M)
+        ):
             self._turning = True
         elif other_deg < self.TURN_DONE_DEG:
             self._turning = False

@@ -1,0 +1,77 @@
+"""What a participant who turns the hand itself learns from getting stuck at a singularity.
+
+Traced in docs/study.md (Point and Go on Unstack): from the level start pose the participant turns
+the hand to point down 15 cm from the first cube's hover point, 12 cm above it. Turning about the
+tool frame lifts the wrist until the arm stands straight; there the controller's damping trades the
+commanded direction for bounded joint speeds, the hand no longer goes where the stick sends it,
+and the participant, parking over the cube, runs out of patience. Having got stuck so, it makes
+that turn only once the hand is down at the sub-goal's height.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from hitld_gym.methods import make_method_env
+from hitld_gym.operators import OperatorParams, SimulatedOperator
+
+UNSTACK = "HITLD/UnstackCubes-v0"
+
+
+def _smallest_singular_value(env) -> float:
+    return float(np.linalg.svd(env.unwrapped.robot.jacobian(), compute_uv=False)[-1])
+
+
+def test_a_participant_out_of_patience_with_the_arm_straight_gives_up_stuck_and_learns_to_turn_low():
+    env = make_method_env(UNSTACK, "png", None)
+    env.reset(seed=0)
+    operator = SimulatedOperator(env, OperatorParams(), seed=0)
+    operator.reset()
+    base = env.unwrapped
+    assert not operator._hand_stuck()  # the home pose
+    straight = list(base.robot.spec.pose("home"))
+    straight[2] = 0.0  # the elbow straight
+    base.robot.reset_joints(straight)
+    assert _smallest_singular_value(env) < base.controller.singular_threshold
+    assert operator._hand_stuck()
+    operator.act()  # takes up the first sub-goal
+    assert not operator.wants_reset
+    operator._progress_at = base.time_s - operator.params.patience_s - 1.0
+    operator.act()
+    assert operator.wants_reset and operator.give_up_reason == "stuck"
+    operator.learn("lost")
+    assert operator.lessons == set()  # lost elsewhere: nothing says what to change
+    operator.learn(operator.give_up_reason)
+    assert operator.lessons == {"turn_low"}
+    operator.reset()
+    assert operator.give_up_reason == "lost"  # a new attempt, not stuck yet
+    env.close()
+
+
+def test_with_the_lesson_the_hand_turns_down_at_the_cube_height_and_the_arm_keeps_clear_of_straight():
+    """From the level start pose to the first hover point (pointing down over the top cube): a
+    novice enters rotation mode high above it and brings the arm into the controller's damping
+    region; with ``turn_low`` it descends first, turns there, and the arm never gets near."""
+    seen = {}
+    for lessons in (frozenset(), frozenset({"turn_low"})):
+        env = make_method_env(UNSTACK, "png", None)
+        env.reset(seed=0)
+        operator = SimulatedOperator(env, OperatorParams(), seed=0, lessons=lessons)
+        operator.reset()
+        base = env.unwrapped
+        first = operator.expert.waypoint
+        entered_height, smallest = None, np.inf
+        while base.time_s < 60.0 and operator.expert.waypoint is first:
+            _, _, _, _, info = env.step(operator.act())
+            assert not operator.wants_reset
+            smallest = min(smallest, _smallest_singular_value(env))
+            if info["mode"] == "rotation" and entered_height is None:
+                entered_height = float(base.robot.tool_pose()[0][2] - first.pos[2])
+        assert operator.expert.waypoint is not first, "the first sub-goal was not reached within 60 s"
+        seen[lessons] = (entered_height, smallest, base.controller.singular_threshold)
+        env.close()
+    (high, novice_sigma, threshold), (low, taught_sigma, _) = seen.values()
+    assert high is not None and high > SimulatedOperator.NEAR_M
+    assert novice_sigma < threshold
+    assert low is not None and abs(low) < SimulatedOperator.NEAR_M
+    assert taught_sigma > threshold
