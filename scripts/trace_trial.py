@@ -14,8 +14,11 @@ success, the env's failure, the participant's reason for asking for a reset, or 
 ``--log S`` also prints the hand's state every S seconds: the distance to the sub-goal (with Point
 and Go also the sideways error off the planned heading's line, and whether the participant is
 backing away to come in again), the yaw and the tilt still to turn, how far the hand's approach
-axis is from pointing straight down and how fast the hand turns, how far a held object sits from
-level (where the task measures it: Shape Match's piece), the mode and the stick deflections.
+axis is from pointing straight down and how fast the hand turns, the arm Jacobian's smallest
+singular value (with the participant's name for the singularity, ``arm_straight`` or
+``wrist_singular``, below the controller's ``singular_threshold``, where the hand stops going the
+way the stick sends it), how far a held object sits from level (where the task measures
+it: Shape Match's piece), the mode and the stick deflections.
 
 Used for the traces in docs/study.md ("Held-out validation").
 """
@@ -129,7 +132,8 @@ def trace(request: Request) -> dict[str, Any]:
 
 
 def _state_line(now: float, attempt: int, subgoal: int, operator: Any, wp: Any, info: dict[str, Any]) -> str:
-    pos, quat = operator.interface.unwrapped.robot.tool_pose()
+    base = operator.interface.unwrapped
+    pos, quat = base.robot.tool_pose()
     target = Rotation.from_euler("xyz", operator.expert.orientation)
     yaw, tilt = operator._split_rotation((target * Rotation.from_quat(quat).inv()).as_rotvec())
     delta = np.asarray(wp.pos) - pos
@@ -142,8 +146,10 @@ def _state_line(now: float, attempt: int, subgoal: int, operator: Any, wp: Any, 
         f"yaw {np.degrees(np.linalg.norm(yaw)):6.2f} deg  tilt {np.degrees(np.linalg.norm(tilt)):6.2f} deg  "
     )
     approach = Rotation.from_quat(quat).apply([0.0, 0.0, 1.0])
-    turning = np.degrees(np.linalg.norm(operator.interface.unwrapped.robot.tool_velocity()[1]))
+    turning = np.degrees(np.linalg.norm(base.robot.tool_velocity()[1]))
     line += f"hand {np.degrees(np.arccos(np.clip(-approach[2], -1.0, 1.0))):5.1f} deg off down, turning {turning:5.1f} deg/s  "
+    sigma = float(np.linalg.svd(base.robot.jacobian(), compute_uv=False)[-1])
+    line += f"sigma {sigma:5.3f}{f' ({kind})' if (kind := operator._singularity()) else ''}  "
     held = operator.expert.held_tilt_deg() if wp.gripper > 0 else None
     if held is not None:
         line += f"held {held:5.1f} deg off level  "

@@ -14,6 +14,7 @@ import numpy as np
 
 from hitld_gym.methods import make_method_env
 from hitld_gym.operators import OperatorParams, SimulatedOperator
+from hitld_gym.robots.gen3_lite import GEN3_LITE
 
 UNSTACK = "HITLD/UnstackCubes-v0"
 
@@ -22,30 +23,41 @@ def _smallest_singular_value(env) -> float:
     return float(np.linalg.svd(env.unwrapped.robot.jacobian(), compute_uv=False)[-1])
 
 
-def test_a_participant_out_of_patience_with_the_arm_straight_gives_up_stuck_and_learns_to_turn_low():
+def _stuck_participant(q: list[float]):
+    """A Point and Go participant on Unstack, its patience run out with the arm at joints ``q``."""
     env = make_method_env(UNSTACK, "png", None)
     env.reset(seed=0)
     operator = SimulatedOperator(env, OperatorParams(), seed=0)
     operator.reset()
     base = env.unwrapped
-    assert not operator._hand_stuck()  # the home pose
-    straight = list(base.robot.spec.pose("home"))
-    straight[2] = 0.0  # the elbow straight
-    base.robot.reset_joints(straight)
+    assert operator._singularity() is None  # the home pose
+    base.robot.reset_joints(q)
     assert _smallest_singular_value(env) < base.controller.singular_threshold
-    assert operator._hand_stuck()
     operator.act()  # takes up the first sub-goal
     assert not operator.wants_reset
     operator._progress_at = base.time_s - operator.params.patience_s - 1.0
     operator.act()
-    assert operator.wants_reset and operator.give_up_reason == "stuck"
+    assert operator.wants_reset
+    env.close()
+    return operator
+
+
+def test_out_of_patience_with_the_arm_straight_it_learns_to_turn_low_and_at_the_wrist_nothing():
+    home = list(GEN3_LITE.pose("home"))
+    straight = home.copy()
+    straight[2] = 0.0  # the elbow stretched out
+    operator = _stuck_participant(straight)
+    assert operator.give_up_reason == "arm_straight"
     operator.learn("lost")
     assert operator.lessons == set()  # lost elsewhere: nothing says what to change
     operator.learn(operator.give_up_reason)
     assert operator.lessons == {"turn_low"}
-    operator.reset()
-    assert operator.give_up_reason == "lost"  # a new attempt, not stuck yet
-    env.close()
+    wrist = home.copy()
+    wrist[4] = 0.0  # joints 4 and 6 in line
+    operator = _stuck_participant(wrist)
+    assert operator.give_up_reason == "wrist_singular"
+    operator.learn(operator.give_up_reason)
+    assert operator.lessons == set()
 
 
 def test_with_the_lesson_the_hand_turns_down_at_the_cube_height_and_the_arm_keeps_clear_of_straight():

@@ -76,9 +76,10 @@ What the operator knows and what it does:
   regrasp (lesson ``"wait_orientation"``) it waits at pick-up until the orientation has settled for
   ``WAIT_S``, as the paper's HITL-D users learned to after their first Shape Match trial. Turning
   the hand itself, it makes a far turn (``TURN_FIRST_DEG``) on the way to a sub-goal; once it has
-  got stuck with the arm at a singularity (``give_up_reason`` ``"stuck"``: no progress for its
-  patience, the hand no longer following the stick), it waits with that turn until the hand is
-  within ``NEAR_M`` of the sub-goal's height (lesson ``"turn_low"``).
+  run out of patience with the arm standing straight (``give_up_reason`` ``"arm_straight"``, see
+  :meth:`_singularity`), it waits with that turn until the hand is within ``NEAR_M`` of the
+  sub-goal's height (lesson ``"turn_low"``). Stuck at the wrist's singularity instead
+  (``"wrist_singular"``) it learns nothing: no behaviour of its own put the wrist there.
 * **Human limits**, each participant's own (:class:`OperatorParams`, drawn by
   :func:`draw_participants`): a reaction delay (what it decides reaches the stick ``reaction_s``
   later; it compensates with an internal forward model of the commands still in flight), lag (with
@@ -454,28 +455,36 @@ class SimulatedOperator:
 
     def learn(self, reason: str) -> None:
         """Take the lesson of a failed attempt (``reason``: the env's failure, or the participant's
-        own :attr:`give_up_reason`: ``"lost"``, ``"stuck"``, ``"tilted_grasp"``, ``"missed"``).
+        own :attr:`give_up_reason`: ``"lost"``, ``"arm_straight"``, ``"wrist_singular"``,
+        ``"tilted_grasp"``, ``"missed"``).
 
         Where the hand is not its own to turn, any failure teaches it to wait for the orientation
         at pick-up (``"wait_orientation"``): the one behaviour the participant controls that leaves
         the assistance too little time. Where it turns the hand itself, getting stuck with the arm
-        at a singularity teaches it to make the big turn before travelling only once the hand is
-        down at the sub-goal's height (``"turn_low"``): turning a level hand to point down high
-        above the object lifts the wrist until the arm stands straight.
+        standing straight teaches it to make a far turn on the way only once the hand is down at
+        the sub-goal's height (``"turn_low"``): turning a level hand to point down, high above the
+        object, lifts the wrist by the hand's length until the arm stands straight.
         """
         if not self.owns_orientation:
             self.lessons.add("wait_orientation")
-        elif reason == "stuck":
+        elif reason == "arm_straight":
             self.lessons.add("turn_low")
 
-    def _hand_stuck(self) -> bool:
-        """Whether the arm is at a singularity, where the hand no longer goes the way the stick
-        sends it: the Jacobian's smallest singular value below the controller's
-        ``singular_threshold``, where its damping trades the commanded direction for bounded joint
-        speeds (an arm stretched straight, a wrist whose joints 4 and 6 line up)."""
+    def _singularity(self) -> str | None:
+        """Which singularity the arm is at, as the participant sees it, or None.
+
+        At a singularity the hand no longer goes the way the stick sends it: the Jacobian's smallest
+        singular value is below the controller's ``singular_threshold``, where its damping trades
+        the commanded direction for bounded joint speeds. ``"arm_straight"`` where the joint motion
+        that does nothing there lies mostly in the joints that place the wrist (the elbow stretched
+        out), else ``"wrist_singular"`` (the wrist's joints 4 and 6 in line: the forearm must flip).
+        """
         base = self.interface.unwrapped
-        sigma = np.linalg.svd(base.robot.jacobian(), compute_uv=False)[-1]
-        return bool(sigma < base.controller.singular_threshold)
+        _, sigma, vt = np.linalg.svd(base.robot.jacobian())
+        if sigma[-1] >= base.controller.singular_threshold:
+            return None
+        placing = vt[-1, : base.robot.spec.wrist_placing_joints]
+        return "arm_straight" if float(placing @ placing) > 0.5 else "wrist_singular"
 
     def act(self) -> np.ndarray:
         """The interface action for this tick (axes, then buttons)."""
@@ -511,10 +520,9 @@ class SimulatedOperator:
             # instead of waiting out its patience.
             self.give_up_reason = "missed"
             self.wants_reset = True
-        if base.time_s - self._progress_at > self.params.patience_s:
+        if not self.wants_reset and base.time_s - self._progress_at > self.params.patience_s:
             self.wants_reset = True
-            if self._hand_stuck():
-                self.give_up_reason = "stuck"
+            self.give_up_reason = self._singularity() or "lost"
         pending = self._decide(wp)
         self._fifo.append(pending)
         return self._fifo.popleft().action.astype(np.float32)

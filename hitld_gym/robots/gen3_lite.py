@@ -20,6 +20,9 @@ class Gen3LiteSpec:
 
     arm_joints: tuple[str, ...] = ("joint_1", "joint_2", "joint_3", "joint_4", "joint_5", "joint_6")
     finger_joints: tuple[str, ...] = ("left_finger_joint", "right_finger_joint")
+    #: How many of ``arm_joints``, from the base, place the wrist (shoulder and elbow); the others
+    #: turn the hand about it.
+    wrist_placing_joints: int = 3
     tool_link: str = "tool_frame"
     #: Distance between the pads, fully open (m). Each pad travels half of it.
     gripper_max_opening: float = 0.09
